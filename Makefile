@@ -1,0 +1,34 @@
+# Two commands for a newcomer (see README):  make demo   |   make test
+PYTHON ?= python3
+VENV   ?= .venv
+BIN    := $(VENV)/bin
+STAMP  := $(VENV)/.installed
+
+.PHONY: install demo test test-all lint bench up clean
+
+$(STAMP): requirements.txt requirements-dev.txt pyproject.toml
+	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	# torch first and pinned: an unpinned torch would pull a multi-GB CUDA build from PyPI
+	$(BIN)/pip install -q torch==2.14.1 torchvision==0.29.1
+	$(BIN)/pip install -q -r requirements-dev.txt
+	$(BIN)/pip install -q --no-deps -e .
+	touch $(STAMP)
+
+install: $(STAMP)
+
+demo: install            ## set up and run the end-to-end demo on the embedded default
+	$(BIN)/c4l demo --quick
+
+test: install            ## set up and run lint, architecture contracts and the default test suite
+	$(BIN)/ruff check shared services tests bench
+	$(BIN)/lint-imports
+	$(BIN)/pytest -q
+
+test-all: install        ## everything, slow suites included
+	$(BIN)/pytest -q -m ""
+
+up: install
+	$(BIN)/c4l up
+
+clean:
+	rm -rf var .pytest_cache
