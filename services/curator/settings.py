@@ -1,0 +1,11 @@
+"""The curator's settings, built once per process."""
+
+from functools import lru_cache
+
+from c4l.settings import CuratorSettings
+
+
+@lru_cache
+def get_settings() -> CuratorSettings:
+    """Return the curator's settings (environment, prefix C4L_)."""
+    return CuratorSettings()

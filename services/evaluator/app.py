@@ -1,0 +1,14 @@
+"""The evaluator's FastAPI app."""
+
+from __future__ import annotations
+
+from fastapi import FastAPI
+
+from c4l.settings import EvaluatorSettings
+from c4l.web.factory import build_service_app
+from evaluator.settings import get_settings
+
+
+def create_app(settings: EvaluatorSettings | None = None) -> FastAPI:
+    """Build the evaluator app (connections open in lifespan, never at import)."""
+    return build_service_app(settings or get_settings(), title="VLM-C4L evaluator", routers=[], queue="evaluate")

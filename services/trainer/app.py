@@ -1,0 +1,17 @@
+"""The trainer's FastAPI app: `/v1/jobs` and `/v1/models`."""
+
+from __future__ import annotations
+
+from fastapi import FastAPI
+
+from c4l.settings import TrainerSettings
+from c4l.web.factory import build_service_app
+from trainer.api import jobs, models
+from trainer.settings import get_settings
+
+
+def create_app(settings: TrainerSettings | None = None) -> FastAPI:
+    """Build the trainer app (connections open in lifespan, never at import)."""
+    return build_service_app(
+        settings or get_settings(), title="VLM-C4L trainer", routers=[jobs.router, models.router], queue="train"
+    )

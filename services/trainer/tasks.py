@@ -1,0 +1,33 @@
+"""The `train` queue's worker: `celery -A trainer.tasks worker -Q train`."""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+from c4l.jobs import JobContext
+from c4l.queue.worker import make_worker_app
+from c4l.runtime import Runtime
+from trainer.settings import get_settings
+
+
+def run_smoke(ctx: JobContext, _runtime: Runtime) -> dict[str, Any]:
+    """A trivial job that only proves the queue end to end: sleeps, reporting progress, honouring cancel."""
+    seconds = float(ctx.params.get("seconds", 0.2))
+    steps = max(1, int(seconds / 0.05))
+    for step in range(1, steps + 1):
+        ctx.check_cancelled()
+        time.sleep(seconds / steps)
+        ctx.progress(step=step, total_steps=steps)
+    return {"slept_s": seconds}
+
+
+def run_training_job(ctx: JobContext, runtime: Runtime) -> dict[str, Any]:
+    """Run a training job (the training code, and torch with it, is imported on first use)."""
+    from trainer.worker.training import run_training
+
+    return run_training(ctx, runtime)
+
+
+HANDLERS = {"smoke": run_smoke, "pretrain": run_training_job, "replay_finetune": run_training_job}
+celery_app = make_worker_app("train", get_settings, HANDLERS)

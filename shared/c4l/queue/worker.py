@@ -1,0 +1,71 @@
+"""What every service's worker shares: a per-process runtime and the job-running task body."""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Callable, Mapping
+from typing import Any
+
+from celery import Celery, Task
+
+from c4l.jobs import JobContext, run_job
+from c4l.queue.app import make_celery
+from c4l.queue.contracts import TASK_FOR_QUEUE
+from c4l.runtime import Runtime
+from c4l.settings import Settings
+
+log = logging.getLogger(__name__)
+
+Handler = Callable[[JobContext, Runtime], dict[str, Any] | None]
+
+
+class RuntimeTask(Task):
+    """A task whose process opens its runtime lazily, once, after the fork (never before)."""
+
+    _runtime: Runtime | None = None
+    settings_factory: Callable[[], Settings]
+
+    @property
+    def runtime(self) -> Runtime:
+        if RuntimeTask._runtime is None:
+            settings = self.settings_factory()
+            _cap_torch_threads(settings.torch_threads)
+            RuntimeTask._runtime = Runtime(settings)
+        return RuntimeTask._runtime
+
+
+def _cap_torch_threads(threads: int) -> None:
+    # threads x worker processes must stay <= cores, or every job slows down
+    try:
+        import torch
+
+        torch.set_num_threads(max(1, threads))
+    except ImportError:  # pragma: no cover - torch is a dependency
+        pass
+
+
+def make_worker_app(queue: str, settings_factory: Callable[[], Settings], handlers: Mapping[str, Handler]) -> Celery:
+    """Build the Celery app of one queue's worker, whose single task runs jobs by kind."""
+    app = make_celery(settings_factory(), name=f"c4l-{queue}")
+    app.conf.task_default_queue = queue
+
+    class QueueTask(RuntimeTask):
+        pass
+
+    QueueTask.settings_factory = staticmethod(settings_factory)  # type: ignore[assignment]
+
+    @app.task(name=TASK_FOR_QUEUE[queue], base=QueueTask, bind=True)
+    def run_queued_job(self: QueueTask, job_id: int) -> str | None:
+        runtime = self.runtime
+        settings = runtime.settings
+
+        def dispatch(ctx: JobContext) -> dict[str, Any] | None:
+            handler = handlers.get(ctx.kind)
+            if handler is None:
+                raise ValueError(f"queue {queue!r} has no handler for job kind {ctx.kind!r}")
+            return handler(ctx, runtime)
+
+        return run_job(runtime.sessions, job_id, dispatch, heartbeat_interval_s=settings.heartbeat_interval_s,
+                       stale_after_s=settings.heartbeat_stale_s)
+
+    return app

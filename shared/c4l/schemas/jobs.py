@@ -1,0 +1,69 @@
+"""Job schemas: submission, hyper-parameters and the read model every `GET /jobs/{id}` returns."""
+
+from __future__ import annotations
+
+from datetime import datetime
+from typing import Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field
+
+
+class TrainHyperParams(BaseModel):
+    """Hyper-parameters of a training job; defaults are the CPU defaults for fcos_tiny."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    epochs: int = Field(6, gt=0, le=1000)
+    batch_size: int = Field(8, gt=0, le=512)
+    lr: float = Field(2e-3, gt=0, le=10)
+    weight_decay: float = Field(1e-4, ge=0)
+    optimizer: Literal["adamw", "sgd"] = "adamw"
+    momentum: float = Field(0.9, ge=0, lt=1)
+    warmup_fraction: float = Field(0.1, ge=0, lt=1)
+    grad_clip_norm: float | None = Field(10.0, gt=0)
+    freeze_backbone: bool = False
+    seed: int = 0
+    # share of every batch drawn from the core set; None = proportional to the sizes
+    core_fraction: float | None = Field(None, gt=0, lt=1)
+    # apply the dataset's augmentation policy to corner training samples
+    augment: bool = True
+
+
+class JobCreate(BaseModel):
+    """`POST /v1/jobs`: what to train from what."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    kind: Literal["pretrain", "replay_finetune", "smoke"]
+    name: str | None = Field(None, max_length=200)
+    detector: str = "fcos_tiny"
+    weights: str | None = Field(None, description="torchvision weights name; only downloaded when named")
+    dataset_id: int | None = None
+    base_model_id: int | None = None
+    core_set_version_id: int | None = None
+    hyper: TrainHyperParams = Field(default_factory=TrainHyperParams)
+    # smoke jobs only: seconds to run (a trivial task for checking the queue end to end)
+    seconds: float = Field(0.2, ge=0, le=3600)
+    idempotency_key: str | None = Field(None, max_length=200)
+
+
+class JobRead(BaseModel):
+    model_config = ConfigDict(from_attributes=True)
+
+    id: int
+    kind: str
+    queue: str
+    status: str
+    params: dict[str, Any]
+    progress: dict[str, Any]
+    result: dict[str, Any] | None
+    attempts: int
+    idempotency_key: str | None
+    cancel_requested: bool
+    checkpoint_epoch: int | None
+    error: str | None
+    traceback: str | None
+    created_at: datetime
+    started_at: datetime | None
+    finished_at: datetime | None
+    heartbeat_at: datetime | None
