@@ -83,8 +83,8 @@ class Stack:
                 raise StackError(f"port {port} ({name}) is already in use: stop what holds it or pick "
                                  f"another with --{name}-port")
 
-    def start(self, timeout_s: float = 60.0) -> None:
-        """Start every child and wait until each API's /healthz answers 200."""
+    def start(self, timeout_s: float = 60.0, *, wait: bool = True) -> None:
+        """Start every child and (with `wait`) block until each API's /healthz answers 200."""
         self.check_ports()
         self.data_dir.mkdir(parents=True, exist_ok=True)
         log_dir = self.log_dir or self.data_dir / "logs"
@@ -105,6 +105,8 @@ class Stack:
             # own process group: a Ctrl-C in the terminal reaches us only, and we stop children in order
             child.process = subprocess.Popen(child.argv, env=env, stdout=log, stderr=subprocess.STDOUT,
                                              start_new_session=True)
+        if not wait:
+            return
         try:
             self.wait_healthy(timeout_s)
         except BaseException:
