@@ -20,6 +20,9 @@ def run_migrations_online() -> None:
             render_as_batch=connection.dialect.name == "sqlite",  # SQLite can only ALTER by copy
         )
         with context.begin_transaction():
+            if connection.dialect.name == "postgresql":
+                # services migrate on start; the lock makes concurrent starts take turns
+                connection.exec_driver_sql("SELECT pg_advisory_xact_lock(4741)")
             context.run_migrations()
 
 
