@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from celery import Celery
 
-from c4l.queue.contracts import QUEUES, TASK_FOR_QUEUE
+from c4l.queue.contracts import TASK_FOR_QUEUE
 from c4l.settings import Settings
 
 
