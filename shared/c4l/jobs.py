@@ -30,6 +30,17 @@ class JobCancelled(Exception):
     """Raised inside a job when a user asked to cancel it."""
 
 
+class JobDeferred(Exception):
+    """Raised by a step-wise job (a round) that waits on other jobs: run me again in `delay_s` seconds.
+
+    The worker is free meanwhile, so a round on the `evaluate` queue never blocks the evaluations it waits for.
+    """
+
+    def __init__(self, delay_s: float = 2.0) -> None:
+        super().__init__(f"deferred {delay_s} s")
+        self.delay_s = delay_s
+
+
 def create_job(
     session: Session, *, kind: str, params: dict[str, Any], idempotency_key: str | None = None
 ) -> tuple[Job, bool]:
@@ -47,13 +58,14 @@ def create_job(
     return job, True
 
 
-def enqueue(celery: Celery, job: Job) -> None:
+def enqueue(celery: Celery, job: Job, countdown_s: float | None = None) -> None:
     """Tell the broker the job is ready; call only after the job's row is committed."""
     celery.send_task(
         TASK_FOR_QUEUE[job.queue],
         kwargs=JobMessage(job_id=job.id).model_dump(),
         queue=job.queue,
         task_id=task_id_for(job.id, uuid.uuid4().hex[:12]),
+        countdown=countdown_s,
     )
 
 
@@ -184,8 +196,12 @@ def run_job(
     heartbeat_interval_s: float,
     stale_after_s: float,
     worker: str | None = None,
+    on_deferred: Callable[[Job, float], None] | None = None,
 ) -> str | None:
-    """Claim the job, run `handler`, and record the outcome; a finished job returns at once (idempotent)."""
+    """Claim the job, run `handler`, and record the outcome; a finished job returns at once (idempotent).
+
+    A handler that raises `JobDeferred` puts the job back to `queued`, and `on_deferred` re-sends it later.
+    """
     worker = worker or f"{socket.gethostname()}:{threading.get_native_id()}"
     job = claim(factory, job_id, worker, stale_after_s)
     if job is None:
@@ -197,6 +213,15 @@ def run_job(
             result = handler(ctx)
     except JobCancelled:
         status = JobStatus.cancelled
+    except JobDeferred as deferred:
+        with transaction(factory) as session:
+            row = session.get(Job, job_id)
+            row.status, row.worker = JobStatus.queued, None
+            row.attempts -= 1  # waiting is not a failed attempt
+            row.enqueued_at = utcnow()
+        if on_deferred is not None:
+            on_deferred(row, deferred.delay_s)
+        return JobStatus.queued
     except Exception as exc:  # noqa: BLE001 - every failure is recorded on the job
         status, error = JobStatus.failed, f"{type(exc).__name__}: {exc}"
         trace = "".join(tb.format_exception(exc))[-4000:]

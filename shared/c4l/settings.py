@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 from functools import lru_cache
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, ClassVar
 
 from pydantic import AliasChoices, Field, field_validator
 from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict
@@ -18,7 +18,8 @@ class Settings(BaseSettings):
     second SQLite file as the broker, and blobs in a local directory, all under `data_dir`.
     """
 
-    model_config = SettingsConfigDict(env_prefix="C4L_", env_file=".env", extra="ignore")
+    # validate_by_name: `CuratorSettings(port=9001)` works although the env name is C4L_CURATOR_PORT
+    model_config = SettingsConfigDict(env_prefix="C4L_", env_file=".env", extra="ignore", validate_by_name=True)
 
     data_dir: Path = Path("./var")
     database_url: str | None = None
@@ -84,26 +85,30 @@ class Settings(BaseSettings):
     def auth_enabled(self) -> bool:
         return bool(self.api_keys)
 
+    @property
+    def binds_loopback_only(self) -> bool:
+        return self.host in ("127.0.0.1", "localhost", "::1")
+
 
 class ServiceSettings(Settings):
-    """A service's settings: the shared ones plus the port it listens on."""
+    """A service's settings: the shared ones plus the port it listens on (`C4L_<SERVICE>_PORT`)."""
 
-    service_name: str = "service"
+    service_name: ClassVar[str] = "service"
     port: int = 8000
 
 
 class CuratorSettings(ServiceSettings):
-    service_name: str = "curator"
+    service_name: ClassVar[str] = "curator"
     port: int = Field(8001, validation_alias=AliasChoices("C4L_CURATOR_PORT"))
 
 
 class TrainerSettings(ServiceSettings):
-    service_name: str = "trainer"
+    service_name: ClassVar[str] = "trainer"
     port: int = Field(8002, validation_alias=AliasChoices("C4L_TRAINER_PORT"))
 
 
 class EvaluatorSettings(ServiceSettings):
-    service_name: str = "evaluator"
+    service_name: ClassVar[str] = "evaluator"
     port: int = Field(8003, validation_alias=AliasChoices("C4L_EVALUATOR_PORT"))
 
 

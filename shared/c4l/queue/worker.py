@@ -8,7 +8,7 @@ from typing import Any
 
 from celery import Celery, Task
 
-from c4l.jobs import JobContext, run_job
+from c4l.jobs import JobContext, enqueue, run_job
 from c4l.queue.app import make_celery
 from c4l.queue.contracts import TASK_FOR_QUEUE
 from c4l.runtime import Runtime
@@ -54,7 +54,7 @@ def make_worker_app(queue: str, settings_factory: Callable[[], Settings], handle
 
     QueueTask.settings_factory = staticmethod(settings_factory)  # type: ignore[assignment]
 
-    @app.task(name=TASK_FOR_QUEUE[queue], base=QueueTask, bind=True)
+    @app.task(name=TASK_FOR_QUEUE[queue], base=QueueTask, bind=True, shared=False)
     def run_queued_job(self: QueueTask, job_id: int) -> str | None:
         runtime = self.runtime
         settings = runtime.settings
@@ -66,6 +66,7 @@ def make_worker_app(queue: str, settings_factory: Callable[[], Settings], handle
             return handler(ctx, runtime)
 
         return run_job(runtime.sessions, job_id, dispatch, heartbeat_interval_s=settings.heartbeat_interval_s,
-                       stale_after_s=settings.heartbeat_stale_s)
+                       stale_after_s=settings.heartbeat_stale_s,
+                       on_deferred=lambda job, delay: enqueue(runtime.celery, job, countdown_s=delay))
 
     return app

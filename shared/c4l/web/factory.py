@@ -33,6 +33,9 @@ def build_service_app(
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        if not settings.auth_enabled and not settings.binds_loopback_only:
+            raise RuntimeError(f"{settings.service_name}: C4L_HOST={settings.host} exposes open write routes; "
+                               "set C4L_API_KEYS or bind 127.0.0.1")
         runtime = Runtime(settings)
         runtime.migrate()
         app.state.runtime = runtime

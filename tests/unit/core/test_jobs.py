@@ -77,3 +77,20 @@ def test_cancel_queued_is_immediate_and_running_is_cooperative(sessions) -> None
         ctx.check_cancelled()
 
     assert run_job(sessions, running, wait_for_cancel, heartbeat_interval_s=60, stale_after_s=60) == "cancelled"
+
+
+def test_a_deferred_job_goes_back_to_queued_without_spending_an_attempt(sessions) -> None:
+    from c4l.jobs import JobDeferred
+
+    job_id = _new_job(sessions)
+    resent: list[float] = []
+
+    def wait_on_others(ctx: JobContext) -> None:
+        raise JobDeferred(3.0)
+
+    status = run_job(sessions, job_id, wait_on_others, heartbeat_interval_s=60, stale_after_s=60,
+                     on_deferred=lambda job, delay: resent.append(delay))
+    assert status == "queued" and resent == [3.0]
+    with sessions() as session:
+        job = session.get(Job, job_id)
+    assert job.status == "queued" and job.attempts == 0 and job.enqueued_at is not None
