@@ -1,0 +1,208 @@
+"""Detector registry: a plain dict of builders, like torchvision's `get_model`.
+
+`num_classes` always counts background, as torchvision expects: a dataset with K classes uses labels 1..K and
+`num_classes = K + 1`. For FCOS and RetinaNet (sigmoid heads) slot 0 is simply never a target.
+"""
+
+from __future__ import annotations
+
+from collections import OrderedDict
+from collections.abc import Callable
+from functools import partial
+from typing import Any
+
+from torch import nn
+from torchvision.models import detection, get_model_weights
+from torchvision.models.detection.backbone_utils import BackboneWithFPN
+from torchvision.models.detection.faster_rcnn import FastRCNNPredictor
+from torchvision.models.detection.fcos import FCOSClassificationHead, FCOSHead, FCOSRegressionHead
+from torchvision.models.detection.retinanet import RetinaNetClassificationHead
+from torchvision.ops.feature_pyramid_network import LastLevelP6P7
+
+# fcos_tiny's native input, DriveSynth's default frame; GeneralizedRCNNTransform would upscale it to 800
+FCOS_TINY_SIZE = (320, 192)  # (width, height)
+
+
+class UnknownDetectorError(KeyError, ValueError):
+    """A detector name that is not in `DETECTORS`."""
+
+    def __init__(self, name: str) -> None:
+        self.name = name
+        super().__init__(f"unknown detector {name!r}; choose one of: {', '.join(sorted(DETECTORS))}")
+
+    def __str__(self) -> str:
+        # KeyError would repr() the message; show it as written
+        return str(self.args[0])
+
+
+def _conv_bn_relu(c_in: int, c_out: int, stride: int) -> nn.Sequential:
+    """3x3 conv, batch norm, ReLU."""
+    return nn.Sequential(
+        nn.Conv2d(c_in, c_out, 3, stride=stride, padding=1, bias=False),
+        nn.BatchNorm2d(c_out),
+        nn.ReLU(inplace=True),
+    )
+
+
+class TinyBackbone(nn.Sequential):
+    """Five stride-2 conv-bn-relu stages (strides 2..32); c3, c4, c5 feed the FPN."""
+
+    widths = (24, 32, 64, 128, 192)
+
+    def __init__(self) -> None:
+        w = self.widths
+        super().__init__(
+            OrderedDict(
+                stem=_conv_bn_relu(3, w[0], 2),
+                c2=nn.Sequential(_conv_bn_relu(w[0], w[1], 2), _conv_bn_relu(w[1], w[1], 1)),
+                c3=nn.Sequential(_conv_bn_relu(w[1], w[2], 2), _conv_bn_relu(w[2], w[2], 1)),
+                c4=nn.Sequential(_conv_bn_relu(w[2], w[3], 2), _conv_bn_relu(w[3], w[3], 1)),
+                c5=nn.Sequential(_conv_bn_relu(w[3], w[4], 2), _conv_bn_relu(w[4], w[4], 1)),
+            )
+        )
+        for m in self.modules():
+            if isinstance(m, nn.Conv2d):
+                nn.init.kaiming_normal_(m.weight, mode="fan_out", nonlinearity="relu")
+
+
+def fcos_tiny(
+    *,
+    num_classes: int,
+    weights: str | None = None,
+    fpn_channels: int = 64,
+    head_convs: int = 2,
+    **kwargs: Any,
+) -> detection.FCOS:
+    """torchvision FCOS on a ~1 M-parameter from-scratch backbone with a 64-channel FPN (P3-P7)."""
+    if weights is not None:
+        raise ValueError("fcos_tiny has no pretrained weights; load a checkpoint with c4l.ml.checkpoint")
+    w = TinyBackbone.widths
+    # BackboneWithFPN gives the same model.backbone.body / .fpn layout as torchvision's ResNet detectors
+    backbone = BackboneWithFPN(
+        TinyBackbone(),
+        return_layers={"c3": "0", "c4": "1", "c5": "2"},
+        in_channels_list=[w[2], w[3], w[4]],
+        out_channels=fpn_channels,
+        extra_blocks=LastLevelP6P7(fpn_channels, fpn_channels),
+    )
+    # GroupNorm(16) since torchvision's default 32 groups leave 2 channels each at this width
+    head = FCOSHead(fpn_channels, 1, num_classes, num_convs=head_convs)
+    norm = partial(nn.GroupNorm, 16)
+    head.classification_head = FCOSClassificationHead(
+        fpn_channels, 1, num_classes, head_convs, norm_layer=norm
+    )
+    head.regression_head = FCOSRegressionHead(fpn_channels, 1, head_convs, norm_layer=norm)
+    # DESIGN.md section 6: with zero bias the ReLU'd regression starts at 0, boxes are points, GIoU loss sits
+    # at 1.0 with no gradient; bias 1.0 starts every box at its anchor's size
+    nn.init.constant_(head.regression_head.bbox_reg.bias, 1.0)
+    kwargs.setdefault("min_size", FCOS_TINY_SIZE[1])
+    kwargs.setdefault("max_size", FCOS_TINY_SIZE[0])
+    return detection.FCOS(backbone, num_classes, head=head, **kwargs)
+
+
+def _torchvision(builder: Callable[..., nn.Module], family: str) -> Callable[..., nn.Module]:
+    """Wrap a torchvision builder: random init unless weights are named, then a head sized to num_classes."""
+
+    def build(*, num_classes: int, weights: str | None = None, **kwargs: Any) -> nn.Module:
+        if weights is None:
+            # torchvision defaults to downloading ImageNet backbone weights (DESIGN.md section 6)
+            return builder(weights=None, weights_backbone=None, num_classes=num_classes, **kwargs)
+        enum = get_model_weights(builder)
+        try:
+            enum.verify(weights)
+        except KeyError:
+            choices = ", ".join(["DEFAULT", *(w.name for w in enum)])
+            message = f"unknown weights {weights!r} for {builder.__name__}; choose one of: {choices}"
+            raise ValueError(message) from None
+        # named weights keep their own class count (e.g. COCO's 91); the classifier is then replaced
+        model = builder(weights=weights, **kwargs)
+        _replace_classifier(model, family, num_classes)
+        return model
+
+    build.__name__ = builder.__name__
+    build.__doc__ = f"torchvision's {builder.__name__}, random init unless weights are named."
+    return build
+
+
+def _replace_classifier(model: nn.Module, family: str, num_classes: int) -> None:
+    """Swap the class predictor of a pretrained detector for a freshly initialised one with num_classes."""
+    if family == "fasterrcnn":
+        in_features = model.roi_heads.box_predictor.cls_score.in_features
+        if model.roi_heads.box_predictor.cls_score.out_features != num_classes:
+            model.roi_heads.box_predictor = FastRCNNPredictor(in_features, num_classes)
+    elif family == "fcos":
+        old = model.head.classification_head
+        if old.num_classes != num_classes:
+            in_channels = old.cls_logits.in_channels
+            model.head.classification_head = FCOSClassificationHead(in_channels, old.num_anchors, num_classes)
+    elif family == "retinanet":
+        old = model.head.classification_head
+        if old.num_classes != num_classes:
+            in_channels = old.cls_logits.in_channels
+            # GroupNorm(32) in the convs, as torchvision's retinanet_resnet50_fpn_v2 builds its head
+            model.head.classification_head = RetinaNetClassificationHead(
+                in_channels, old.num_anchors, num_classes, norm_layer=partial(nn.GroupNorm, 32)
+            )
+    else:  # pragma: no cover - registry entries are fixed below
+        raise AssertionError(family)
+
+
+DETECTORS: dict[str, Callable[..., nn.Module]] = {
+    "fcos_tiny": fcos_tiny,
+    "fcos_resnet50_fpn": _torchvision(detection.fcos_resnet50_fpn, "fcos"),
+    "retinanet_resnet50_fpn_v2": _torchvision(detection.retinanet_resnet50_fpn_v2, "retinanet"),
+    "fasterrcnn_resnet50_fpn_v2": _torchvision(detection.fasterrcnn_resnet50_fpn_v2, "fasterrcnn"),
+    "fasterrcnn_mobilenet_v3_large_fpn": _torchvision(
+        detection.fasterrcnn_mobilenet_v3_large_fpn, "fasterrcnn"
+    ),
+}
+
+DEFAULT_DETECTOR = "fcos_tiny"
+
+
+def build_detector(
+    name: str,
+    num_classes: int,
+    *,
+    weights: str | None = None,
+    min_size: int | None = None,
+    max_size: int | None = None,
+) -> nn.Module:
+    """Build a registered detector; num_classes includes background (labels 1..K, num_classes = K + 1)."""
+    try:
+        builder = DETECTORS[name]
+    except KeyError:
+        raise UnknownDetectorError(name) from None
+    if num_classes < 2:
+        raise ValueError(f"num_classes counts background, so it must be >= 2, got {num_classes}")
+    kwargs: dict[str, Any] = {}
+    if min_size is not None:
+        kwargs["min_size"] = min_size
+    if max_size is not None:
+        kwargs["max_size"] = max_size
+    return builder(num_classes=num_classes, weights=weights, **kwargs)
+
+
+def count_parameters(model: nn.Module, *, trainable_only: bool = False) -> int:
+    """Number of parameters (optionally only those that require grad)."""
+    return sum(p.numel() for p in model.parameters() if p.requires_grad or not trainable_only)
+
+
+def backbone_trunk(model: nn.Module) -> nn.Module:
+    """The feature extractor without its FPN: what "freeze the backbone" freezes."""
+    backbone = getattr(model, "backbone", None)
+    if backbone is None:
+        raise ValueError(f"{type(model).__name__} has no .backbone")
+    return getattr(backbone, "body", backbone)
+
+
+__all__ = [
+    "DEFAULT_DETECTOR",
+    "DETECTORS",
+    "FCOS_TINY_SIZE",
+    "UnknownDetectorError",
+    "backbone_trunk",
+    "build_detector",
+    "count_parameters",
+    "fcos_tiny",
+]
