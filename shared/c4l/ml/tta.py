@@ -1,0 +1,196 @@
+"""Deterministic test-time copies x̃_i of an image for the uncertainty σ_x, each able to map its boxes back."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Protocol, runtime_checkable
+
+import torch
+from torch import Tensor
+from torch.nn import functional as F
+from torchvision.transforms.v2 import functional as TF
+
+Size = tuple[int, int]  # (height, width), as torchvision's image_size
+
+
+@runtime_checkable
+class AugmentedCopy(Protocol):
+    """One augmented version x̃_i: transforms a [3, H, W] float image, maps boxes back to the original frame.
+
+    apply never modifies its input in place (the identity returns it as is); invert_boxes takes xyxy boxes in
+    the copy's frame and the original (height, width) and returns xyxy boxes in the original frame.
+    """
+
+    @property
+    def name(self) -> str: ...
+
+    def output_size(self, size: Size) -> Size: ...
+
+    def apply(self, image: Tensor) -> Tensor: ...
+
+    def invert_boxes(self, boxes: Tensor, orig_size: Size) -> Tensor: ...
+
+
+class _Photometric:
+    """Base for copies that change pixel values only: the frame is unchanged, so boxes need no inversion."""
+
+    def output_size(self, size: Size) -> Size:
+        return size
+
+    def invert_boxes(self, boxes: Tensor, orig_size: Size) -> Tensor:
+        return boxes
+
+
+@dataclass(frozen=True)
+class Identity(_Photometric):
+    """x̃ = x."""
+
+    @property
+    def name(self) -> str:
+        return "identity"
+
+    def apply(self, image: Tensor) -> Tensor:
+        return image
+
+
+@dataclass(frozen=True)
+class Brightness(_Photometric):
+    """x̃ = clamp(factor · x, 0, 1) on images in [0, 1]."""
+
+    factor: float
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.factor) and self.factor > 0):
+            raise ValueError(f"brightness factor must be positive, got {self.factor}")
+
+    @property
+    def name(self) -> str:
+        return f"brightness({self.factor:g})"
+
+    def apply(self, image: Tensor) -> Tensor:
+        return (image * self.factor).clamp_(0.0, 1.0)
+
+
+@dataclass(frozen=True)
+class GaussianBlur(_Photometric):
+    """x̃ = x ∗ Gaussian(kernel_size, sigma)."""
+
+    kernel_size: int = 5
+    sigma: float = 1.0
+
+    def __post_init__(self) -> None:
+        if self.kernel_size < 1 or self.kernel_size % 2 == 0:
+            raise ValueError(f"blur kernel_size must be a positive odd integer, got {self.kernel_size}")
+        if not self.sigma > 0:
+            raise ValueError(f"blur sigma must be positive, got {self.sigma}")
+
+    @property
+    def name(self) -> str:
+        return f"blur({self.kernel_size},{self.sigma:g})"
+
+    def apply(self, image: Tensor) -> Tensor:
+        return TF.gaussian_blur(image, kernel_size=[self.kernel_size] * 2, sigma=[self.sigma] * 2)
+
+
+@dataclass(frozen=True)
+class HorizontalFlip:
+    """x̃(u, v) = x(W − u, v); a box [x1, y1, x2, y2] maps back to [W − x2, y1, W − x1, y2]."""
+
+    @property
+    def name(self) -> str:
+        return "hflip"
+
+    def output_size(self, size: Size) -> Size:
+        return size
+
+    def apply(self, image: Tensor) -> Tensor:
+        return image.flip(-1)
+
+    def invert_boxes(self, boxes: Tensor, orig_size: Size) -> Tensor:
+        width = orig_size[1]
+        return torch.stack([width - boxes[:, 2], boxes[:, 1], width - boxes[:, 0], boxes[:, 3]], dim=1)
+
+
+@dataclass(frozen=True)
+class Scale:
+    """Resize by factor (bilinear, antialiased); boxes map back by the exact ratio of the rounded sizes."""
+
+    factor: float
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.factor) and self.factor > 0):
+            raise ValueError(f"scale factor must be positive, got {self.factor}")
+
+    @property
+    def name(self) -> str:
+        return f"scale({self.factor:g})"
+
+    def output_size(self, size: Size) -> Size:
+        # round half up, never to zero: the inverse must use the same integer size the image got
+        return tuple(max(1, math.floor(s * self.factor + 0.5)) for s in size)  # type: ignore[return-value]
+
+    def apply(self, image: Tensor) -> Tensor:
+        size = self.output_size((image.shape[-2], image.shape[-1]))
+        out = F.interpolate(image[None], size=size, mode="bilinear", align_corners=False, antialias=True)
+        return out[0].clamp_(0.0, 1.0)  # bilinear+antialias can overshoot [0, 1] slightly
+
+    def invert_boxes(self, boxes: Tensor, orig_size: Size) -> Tensor:
+        (h, w), (sh, sw) = orig_size, self.output_size(orig_size)
+        ratio = torch.tensor([w / sw, h / sh, w / sw, h / sh], dtype=boxes.dtype, device=boxes.device)
+        out = boxes * ratio
+        out[:, 0::2] = out[:, 0::2].clamp(0, w)
+        out[:, 1::2] = out[:, 1::2].clamp(0, h)
+        return out
+
+
+@dataclass(frozen=True)
+class Compose:
+    """Apply steps left to right; boxes are inverted right to left, each step against the size it saw."""
+
+    steps: tuple[AugmentedCopy, ...]
+
+    @property
+    def name(self) -> str:
+        return "+".join(step.name for step in self.steps)
+
+    def output_size(self, size: Size) -> Size:
+        for step in self.steps:
+            size = step.output_size(size)
+        return size
+
+    def apply(self, image: Tensor) -> Tensor:
+        for step in self.steps:
+            image = step.apply(image)
+        return image
+
+    def invert_boxes(self, boxes: Tensor, orig_size: Size) -> Tensor:
+        sizes = [orig_size]
+        for step in self.steps[:-1]:
+            sizes.append(step.output_size(sizes[-1]))
+        for step, size in zip(reversed(self.steps), reversed(sizes), strict=True):
+            boxes = step.invert_boxes(boxes, size)
+        return boxes
+
+
+def _canonical_copies() -> tuple[AugmentedCopy, ...]:
+    """All copies in the fixed order default_copies draws from (the first 8 are the default N=8)."""
+    singles: tuple[AugmentedCopy, ...] = (
+        Scale(0.8),
+        Scale(1.25),
+        Brightness(0.7),
+        Brightness(1.3),
+        GaussianBlur(5, 1.0),
+    )
+    flipped = tuple(Compose((HorizontalFlip(), step)) for step in singles)
+    return (Identity(), HorizontalFlip(), *singles, *flipped)
+
+
+MAX_COPIES = len(_canonical_copies())
+
+
+def default_copies(n: int = 8) -> tuple[AugmentedCopy, ...]:
+    """The first n of: identity, hflip, scale 0.8/1.25, brightness 0.7/1.3, blur, then hflip∘ each of them."""
+    if not 1 <= n <= MAX_COPIES:
+        raise ValueError(f"number of copies must be between 1 and {MAX_COPIES}, got {n}")
+    return _canonical_copies()[:n]
