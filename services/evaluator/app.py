@@ -1,4 +1,4 @@
-"""The evaluator's FastAPI app."""
+"""The evaluator's FastAPI app: evaluations, metrics, scenario status, core-set proposals and versions."""
 
 from __future__ import annotations
 
@@ -6,9 +6,13 @@ from fastapi import FastAPI
 
 from c4l.settings import EvaluatorSettings
 from c4l.web.factory import build_service_app
+from evaluator.api import core_sets, evaluations, metrics, proposals, rounds, status
 from evaluator.settings import get_settings
 
 
 def create_app(settings: EvaluatorSettings | None = None) -> FastAPI:
     """Build the evaluator app (connections open in lifespan, never at import)."""
-    return build_service_app(settings or get_settings(), title="VLM-C4L evaluator", routers=[], queue="evaluate")
+    routers = [evaluations.router, metrics.router, status.router, proposals.router, core_sets.router, rounds.router]
+    return build_service_app(
+        settings or get_settings(), title="VLM-C4L evaluator", routers=routers, queue="evaluate"
+    )

@@ -5,7 +5,7 @@ from __future__ import annotations
 from datetime import datetime
 from typing import Any
 
-from sqlalchemy import ForeignKey, String, UniqueConstraint
+from sqlalchemy import ForeignKey, String, UniqueConstraint, event
 from sqlalchemy.orm import Mapped, mapped_column
 
 from c4l.db.base import Base, utcnow
@@ -16,6 +16,8 @@ class CoreSet(Base):
 
     id: Mapped[int] = mapped_column(primary_key=True)
     name: Mapped[str] = mapped_column(String(200), unique=True)
+    # the job that scores the images for an `uncertainty` initial set; version 1 appears when it succeeds
+    job_id: Mapped[int | None] = mapped_column(ForeignKey("jobs.id"))
     created_at: Mapped[datetime] = mapped_column(default=utcnow)
 
 
@@ -42,6 +44,11 @@ class CoreSetMember(Base):
         ForeignKey("core_set_versions.id", ondelete="CASCADE"), primary_key=True
     )
     image_id: Mapped[int] = mapped_column(ForeignKey("images.id"), primary_key=True)
+    # order within the version (join order): budget eviction breaks σ ties by it, so it must survive reloads
+    position: Mapped[int] = mapped_column(default=0)
+    # the version number in which this image joined the core set
+    joined_version: Mapped[int] = mapped_column(default=1)
+    # scenario name, "routine" for images of a routine dataset: the key a budget quota names
     scenario: Mapped[str | None] = mapped_column(String(64))
     sigma: Mapped[float | None]
     tau: Mapped[float | None]
@@ -73,3 +80,14 @@ class ProposalItem(Base):
     image_id: Mapped[int] = mapped_column(ForeignKey("images.id"), primary_key=True)
     sigma: Mapped[float]
     selected: Mapped[bool]
+
+
+class ImmutableVersionError(RuntimeError):
+    """Something tried to change a stored core-set version or its members."""
+
+
+@event.listens_for(CoreSetVersion, "before_update")
+@event.listens_for(CoreSetMember, "before_update")
+def _refuse_update(_mapper: object, _connection: object, target: object) -> None:
+    # every core-set change is a new version; a trainer replaying version 3 must see what version 3 was
+    raise ImmutableVersionError(f"{type(target).__name__} rows are immutable; make a new core-set version")

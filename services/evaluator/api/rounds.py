@@ -1,0 +1,35 @@
+"""`/v1/rounds`: run one VLM-C4L round through the three services."""
+
+from __future__ import annotations
+
+from fastapi import APIRouter, Query, Response
+
+from c4l.jobs import submit
+from c4l.schemas.rounds import RoundCreate, RoundRead
+from c4l.web.deps import CeleryDep, RuntimeDep, SessionDep
+from evaluator.service.rounds import create_round, list_rounds, read_round
+
+router = APIRouter(prefix="/rounds", tags=["rounds"])
+
+
+@router.post("", status_code=202, response_model=RoundRead)
+def start_round(
+    body: RoundCreate, session: SessionDep, runtime: RuntimeDep, celery: CeleryDep, response: Response
+) -> RoundRead:
+    row, job, created = create_round(session, request=body)
+    session.commit()
+    if created:
+        submit(runtime.sessions, celery, job)
+    else:
+        response.status_code = 200
+    return read_round(session, round_id=row.id)
+
+
+@router.get("", response_model=list[RoundRead])
+def get_rounds(session: SessionDep, limit: int = Query(50, gt=0, le=500)) -> list[RoundRead]:
+    return list_rounds(session, limit=limit)
+
+
+@router.get("/{round_id}", response_model=RoundRead)
+def get_round(round_id: int, session: SessionDep) -> RoundRead:
+    return read_round(session, round_id=round_id)

@@ -1,0 +1,25 @@
+"""`/v1/scenarios/status`: forgetting matrix, backward transfer, resolved / regressed along a lineage."""
+
+from __future__ import annotations
+
+from fastapi import APIRouter, Query
+
+from c4l.schemas.status import ScenarioStatusRead
+from c4l.web.deps import SessionDep
+from evaluator.service.status import REGRESSION_TOLERANCE, scenario_status
+
+router = APIRouter(tags=["status"])
+
+
+@router.get("/scenarios/status", response_model=ScenarioStatusRead)
+def get_scenario_status(
+    session: SessionDep,
+    model_id: int = Query(description="the leaf model; rows run from its lineage root to it"),
+    target_ap: float | None = Query(
+        None, description="AP (0-1) that resolves every scenario; default: each scenario's own target_ap"
+    ),
+    tolerance: float = Query(
+        REGRESSION_TOLERANCE, description="AP loss (0-1) beyond which a column regressed"
+    ),
+) -> ScenarioStatusRead:
+    return scenario_status(session, model_id=model_id, target_ap=target_ap, tolerance=tolerance)

@@ -1,0 +1,91 @@
+"""Create evaluation jobs and read them back with their metrics."""
+
+from __future__ import annotations
+
+from sqlalchemy import select
+from sqlalchemy.orm import Session
+
+from c4l.blobs import BlobStore
+from c4l.db.models import Evaluation, Job
+from c4l.errors import InvalidInputError, not_found
+from c4l.jobs import create_job
+from c4l.schemas.evaluations import EvaluationCreate, EvaluationRead
+from c4l.schemas.jobs import JobRead
+from evaluator.service.lookups import class_names, get_job_row, get_model_with_checkpoint
+from evaluator.service.metrics import evaluation_results
+from evaluator.service.targets import resolve_target
+
+
+def create_evaluation(
+    session: Session, *, request: EvaluationCreate, blobs: BlobStore
+) -> tuple[Evaluation, Job, bool]:
+    """Check the model and every target, then insert the evaluation and its queued job (or find the twin)."""
+    if request.idempotency_key:
+        existing = session.scalar(select(Job).where(Job.idempotency_key == request.idempotency_key))
+        if existing is not None:
+            evaluation = session.scalar(select(Evaluation).where(Evaluation.job_id == existing.id))
+            if evaluation is None:
+                raise InvalidInputError(
+                    f"idempotency_key: already used by job {existing.id}, not an evaluation"
+                )
+            return evaluation, existing, False
+    model = get_model_with_checkpoint(session, model_id=request.model_id)
+    classes = class_names(model.classes)
+    targets = [
+        resolve_target(
+            session,
+            blobs=blobs,
+            spec=spec,
+            index=i,
+            model_classes=classes,
+            class_agnostic=request.class_agnostic,
+        )
+        for i, spec in enumerate(request.targets)
+    ]
+    seen: set[str] = set()
+    for i, target in enumerate(targets):
+        if target["key"] in seen:
+            raise InvalidInputError(f"targets[{i}]: {target['key']} is named twice")
+        seen.add(target["key"])
+    job, _ = create_job(
+        session, kind="evaluate", params={"model_id": model.id}, idempotency_key=request.idempotency_key
+    )
+    evaluation = Evaluation(
+        model_id=model.id, job_id=job.id, targets=targets, class_agnostic=request.class_agnostic
+    )
+    session.add(evaluation)
+    session.flush()
+    job.params = {"evaluation_id": evaluation.id, "model_id": model.id}
+    return evaluation, job, True
+
+
+def get_evaluation(session: Session, *, evaluation_id: int) -> Evaluation:
+    """Return the evaluation or raise 404 naming it."""
+    evaluation = session.get(Evaluation, evaluation_id)
+    if evaluation is None:
+        raise not_found("evaluation", evaluation_id)
+    return evaluation
+
+
+def read_evaluation(session: Session, *, evaluation_id: int) -> EvaluationRead:
+    """Return the evaluation with its job's status and the metrics of every finished target."""
+    evaluation = get_evaluation(session, evaluation_id=evaluation_id)
+    job = get_job_row(session, job_id=evaluation.job_id)
+    return EvaluationRead(
+        id=evaluation.id,
+        model_id=evaluation.model_id,
+        status=job.status,
+        class_agnostic=evaluation.class_agnostic,
+        targets=evaluation.targets,
+        created_at=evaluation.created_at,
+        job=JobRead.model_validate(job),
+        results=evaluation_results(session, evaluation=evaluation),
+    )
+
+
+def list_evaluations(session: Session, *, model_id: int | None, limit: int) -> list[EvaluationRead]:
+    """List evaluations, newest first."""
+    query = select(Evaluation.id).order_by(Evaluation.id.desc()).limit(limit)
+    if model_id is not None:
+        query = query.where(Evaluation.model_id == model_id)
+    return [read_evaluation(session, evaluation_id=eid) for eid in session.scalars(query)]

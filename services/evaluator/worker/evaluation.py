@@ -1,0 +1,95 @@
+"""The `evaluate` job: run the model on each target's images, compute COCO metrics, store the rows."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from torch.utils.data import DataLoader
+
+from c4l.db.engine import transaction
+from c4l.db.models import DetectorModel, Evaluation
+from c4l.jobs import JobContext
+from c4l.ml.data import DetectionDataset, collate_detection
+from c4l.ml.engine import predict
+from c4l.ml.metrics import coco_metrics
+from c4l.runtime import Runtime
+from evaluator.service.lookups import class_names
+from evaluator.service.metrics import finished_targets, metric_names, store_target_metrics
+from evaluator.service.targets import label_to_category, target_ground_truth
+from evaluator.worker.loading import load_detector, prediction_records
+
+CHUNK = 16  # images per predict call: progress and cancellation are checked between chunks
+BATCH = 4
+
+
+def run_evaluation(ctx: JobContext, runtime: Runtime) -> dict[str, Any]:
+    """Evaluate the job's model on every target not finished yet; a retried job resumes after the last one."""
+    evaluation_id = int(ctx.params["evaluation_id"])
+    with runtime.sessions() as session:
+        evaluation = session.get(Evaluation, evaluation_id)
+        if evaluation is None:
+            raise ValueError(f"evaluation {evaluation_id} not found")
+        model = session.get(DetectorModel, evaluation.model_id)
+        done = finished_targets(session, evaluation_id=evaluation_id)
+    classes = class_names(model.classes)
+    net = load_detector(runtime.blobs, model)
+    max_pixels = runtime.settings.max_image_pixels
+    summary: dict[str, Any] = {}
+    targets = evaluation.targets
+    # done / total: images over all targets, the keys every progress bar of the suite reads
+    total = sum(int(t.get("n_images") or 0) for t in targets)
+    finished = sum(int(t.get("n_images") or 0) for t in targets if t["key"] in done)
+    for index, target in enumerate(targets):
+        key = target["key"]
+        if key in done:
+            continue
+        with runtime.sessions() as session:
+            truth = target_ground_truth(session, blobs=runtime.blobs, target=target, classes=classes)
+        mapping = label_to_category(
+            classes, truth.coco["categories"], class_agnostic=evaluation.class_agnostic
+        )
+        records = prediction_records(runtime.blobs, truth.images, max_pixels)
+        detections: list[dict[str, Any]] = []
+        for start in range(0, len(records), CHUNK):
+            ctx.check_cancelled()
+            ctx.progress(
+                target=key,
+                target_index=index + 1,
+                targets=len(targets),
+                images_done=start,
+                images=len(records),
+                done=finished + start,
+                total=total,
+                message=f"predicting {key}",
+            )
+            loader = DataLoader(
+                DetectionDataset(records[start : start + CHUNK]),
+                batch_size=BATCH,
+                collate_fn=collate_detection,
+            )
+            for det in predict(net, loader):
+                category = mapping.get(det["category_id"])
+                if category is not None:  # a class the ground truth does not have cannot be right or wrong
+                    detections.append({**det, "category_id": category})
+        ctx.progress(
+            target=key,
+            target_index=index + 1,
+            targets=len(targets),
+            images_done=len(records),
+            images=len(records),
+            done=finished + len(records),
+            total=total,
+            message=f"scoring {key}",
+        )
+        result = coco_metrics(
+            truth.coco,
+            detections,
+            class_agnostic=evaluation.class_agnostic,
+            per_class=not evaluation.class_agnostic,
+        )
+        with transaction(runtime.sessions) as session:
+            store_target_metrics(session, evaluation=evaluation, target=key, values=metric_names(result))
+        finished += len(records)
+        summary[key] = {"ap": result["ap"], "ap50": result["ap50"], "detections": len(detections)}
+    ctx.progress(targets=len(targets), message="done")
+    return {"evaluation_id": evaluation_id, "targets": summary}

@@ -1,0 +1,163 @@
+"""The round job: advance extract → train → evaluate → propose → accept as far as possible, then defer.
+
+Every stage talks to a service over HTTP (curator, trainer, and this evaluator's own API) exactly as a user
+would, records the ids it made before moving on, and never waits inside the worker (see DESIGN-NOTES.md).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+from sqlalchemy import select
+
+from c4l.client import TERMINAL, ApiError, SuiteClient
+from c4l.db.engine import transaction
+from c4l.db.models import Round
+from c4l.jobs import JobContext, JobDeferred
+from c4l.runtime import Runtime
+from c4l.schemas.rounds import RoundCreate
+
+POLL_S = 2.0
+
+
+class RoundFailed(RuntimeError):
+    """A job the round started failed; the message names it."""
+
+
+def _status(resource: dict[str, Any]) -> str:
+    if "status" in resource:
+        return resource["status"]
+    return resource["job"]["status"]
+
+
+def _finished(resource: dict[str, Any], what: str) -> bool:
+    status = _status(resource)
+    if status in ("failed", "cancelled"):
+        error = resource.get("error") or (resource.get("job") or {}).get("error")
+        raise RoundFailed(f"{what} {status}: {error}")
+    return status in TERMINAL
+
+
+def _extract(client: SuiteClient, p: RoundCreate, out: dict[str, Any], round_id: int) -> bool:
+    if "dataset_id" not in out:
+        body: dict[str, Any] = {
+            "name": f"round {round_id}: {p.scenario}",
+            "scenario": p.scenario,
+            "batch_ids": p.batch_ids,
+            "partition": p.partition,
+            "ratios": p.ratios,
+            "seed": p.seed,
+        }
+        if p.threshold is not None:
+            body["threshold"] = p.threshold
+        if p.augmentation is not None:
+            body["augmentation"] = p.augmentation
+        try:
+            out["dataset_id"] = client.post("curator", "/v1/datasets", json=body)["id"]
+        except ApiError as exc:
+            if exc.status == 409:  # batches still being scored
+                return False
+            raise
+    return True
+
+
+def _train(client: SuiteClient, p: RoundCreate, out: dict[str, Any], round_id: int) -> bool:
+    if "train_job_id" not in out:
+        core = client.get("evaluator", f"/v1/core-sets/{p.core_set_id}")
+        out["core_set_version_before"] = core["latest_version"]["id"]
+        job = client.post(
+            "trainer",
+            "/v1/jobs",
+            json={
+                "kind": "replay_finetune",
+                "name": f"round {round_id}: {p.scenario}",
+                "detector": p.detector,
+                "base_model_id": p.base_model_id,
+                "dataset_id": out["dataset_id"],
+                "core_set_version_id": out["core_set_version_before"],
+                "hyper": p.hyper.model_dump(),
+                "idempotency_key": f"round-{round_id}-finetune",
+            },
+        )
+        out["train_job_id"] = job["id"]
+    job = client.get("trainer", f"/v1/jobs/{out['train_job_id']}")
+    out["train_progress"] = job.get("progress", {})
+    if not _finished(job, f"fine-tune job {job['id']}"):
+        return False
+    out["model_id"] = job["result"]["model_id"]
+    return True
+
+
+def _evaluate(client: SuiteClient, p: RoundCreate, out: dict[str, Any], round_id: int) -> bool:
+    if "evaluation_id" not in out:
+        targets = [{"dataset_id": out["dataset_id"], "split": "test", "label": f"{p.scenario} test"}]
+        targets += [t.model_dump(exclude_none=True) for t in p.test_sets if t.dataset_id != out["dataset_id"]]
+        out["evaluation_id"] = client.post(
+            "evaluator", "/v1/evaluations", json={"model_id": out["model_id"], "targets": targets}
+        )["id"]
+    evaluation = client.get("evaluator", f"/v1/evaluations/{out['evaluation_id']}")
+    return _finished(evaluation, f"evaluation {out['evaluation_id']}")
+
+
+def _propose(client: SuiteClient, p: RoundCreate, out: dict[str, Any], round_id: int) -> bool:
+    if "proposal_id" not in out:
+        out["proposal_id"] = client.post(
+            "evaluator",
+            "/v1/core-proposals",
+            json={
+                "model_id": out["model_id"],
+                "dataset_id": out["dataset_id"],
+                "split": "train",
+                "tau": p.tau,
+                "n_copies": p.n_copies,
+                "variant": p.variant,
+            },
+        )["id"]
+    proposal = client.get("evaluator", f"/v1/core-proposals/{out['proposal_id']}")
+    return _finished(proposal, f"core-set proposal {out['proposal_id']}")
+
+
+def _accept(client: SuiteClient, p: RoundCreate, out: dict[str, Any], round_id: int) -> bool:
+    if "core_set_version_id" not in out:
+        body: dict[str, Any] = {"proposal_id": out["proposal_id"]}
+        if p.budget:
+            body["budget"] = p.budget
+        version = client.post("evaluator", f"/v1/core-sets/{p.core_set_id}/versions", json=body)
+        out["core_set_version_id"] = version["id"]
+    return True
+
+
+STAGES: dict[str, tuple[Callable[[SuiteClient, RoundCreate, dict[str, Any], int], bool], str]] = {
+    "extract": (_extract, "train"),
+    "train": (_train, "evaluate"),
+    "evaluate": (_evaluate, "propose"),
+    "propose": (_propose, "accept"),
+    "accept": (_accept, "done"),
+}
+
+
+def run_round(ctx: JobContext, runtime: Runtime) -> dict[str, Any]:
+    """Advance the round from its recorded stage; defer while a job it started is still running."""
+    with runtime.sessions() as session:
+        row = session.scalar(select(Round).where(Round.job_id == ctx.job_id))
+        round_id, stage, outputs = row.id, row.stage, dict(row.outputs)
+    params = RoundCreate.model_validate(ctx.params)
+    with SuiteClient.from_settings(runtime.settings) as client:
+        while stage != "done":
+            ctx.check_cancelled()
+            step, following = STAGES[stage]
+            done = step(client, params, outputs, round_id)
+            if done:
+                stage = following
+            _record(runtime, round_id, stage, outputs)
+            ctx.progress(stage=stage, outputs=outputs)
+            if not done:
+                raise JobDeferred(POLL_S)
+    return {key: value for key, value in outputs.items() if key != "train_progress"}
+
+
+def _record(runtime: Runtime, round_id: int, stage: str, outputs: dict[str, Any]) -> None:
+    with transaction(runtime.sessions) as session:
+        row = session.get(Round, round_id)
+        row.stage, row.outputs = stage, dict(outputs)
