@@ -13,5 +13,8 @@ from trainer.settings import get_settings
 def create_app(settings: TrainerSettings | None = None) -> FastAPI:
     """Build the trainer app (connections open in lifespan, never at import)."""
     return build_service_app(
-        settings or get_settings(), title="VLM-C4L trainer", routers=[jobs.router, models.router], queue="train"
+        settings or get_settings(),
+        title="VLM-C4L trainer",
+        routers=[jobs.router, models.router],
+        queue="train",
     )

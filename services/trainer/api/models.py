@@ -4,24 +4,24 @@ from __future__ import annotations
 
 from fastapi import APIRouter, Query
 
-from c4l.errors import not_found
 from c4l.schemas.models import ModelRead
 from c4l.web.deps import SessionDep
-from c4l.db.models import DetectorModel
-from sqlalchemy import select
+from trainer.service.models import get_model, list_models
 
 router = APIRouter(prefix="/models", tags=["models"])
 
 
 @router.get("", response_model=list[ModelRead])
-def list_models(session: SessionDep, limit: int = Query(100, gt=0, le=1000)) -> list[ModelRead]:
-    rows = session.scalars(select(DetectorModel).order_by(DetectorModel.id.desc()).limit(limit))
+def read_models(
+    session: SessionDep,
+    architecture: str | None = None,
+    parent_id: int | None = None,
+    limit: int = Query(100, gt=0, le=1000),
+) -> list[ModelRead]:
+    rows = list_models(session, architecture=architecture, parent_id=parent_id, limit=limit)
     return [ModelRead.model_validate(row) for row in rows]
 
 
 @router.get("/{model_id}", response_model=ModelRead)
 def read_model(model_id: int, session: SessionDep) -> ModelRead:
-    row = session.get(DetectorModel, model_id)
-    if row is None:
-        raise not_found("model", model_id)
-    return ModelRead.model_validate(row)
+    return ModelRead.model_validate(get_model(session, model_id))

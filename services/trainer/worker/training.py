@@ -1,13 +1,353 @@
-"""Training jobs on the worker: read the data from the database, call the core engine, store the model."""
+"""Training jobs on the worker: read the data from the database, call the core engine, store the model.
+
+`pretrain` trains a detector from scratch on a dataset's train split; `replay_finetune` starts from a base
+model's weights and replays a core-set version in every batch (the paper's G). Both select on val AP, write a
+resumable checkpoint every epoch, and end with exactly one model row.
+"""
 
 from __future__ import annotations
 
+import logging
+import tempfile
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
-from c4l.jobs import JobContext
+import torch
+from sqlalchemy.orm import Session
+
+from c4l.blobs import BlobStore
+from c4l.db.base import as_utc, utcnow
+from c4l.db.models import CoreSetVersion, Dataset, DetectorModel, Job
+from c4l.jobs import JobCancelled, JobContext
+from c4l.ml.augment import AugmentationPolicy, build_augmentation
+from c4l.ml.data import DetectionDataset
+from c4l.ml.detectors import build_detector
+from c4l.ml.engine import (
+    EpochResult,
+    FitResult,
+    StepInfo,
+    TrainConfig,
+    TrainingCancelled,
+    TrainState,
+    fit,
+    seed_everything,
+)
+from c4l.ml.replay import ReplaySampler
 from c4l.runtime import Runtime
+from c4l.schemas.jobs import TrainHyperParams
+from trainer.worker.artifacts import (
+    fetch_train_state,
+    fetch_weights,
+    insert_model,
+    model_of_job,
+    store_train_state,
+    store_weights,
+)
+from trainer.worker.card import model_card, weights_metadata
+from trainer.worker.data import TrainingData, coco_ground_truth, load_training_data
+
+log = logging.getLogger(__name__)
+
+# one job at a time per process, whatever pool the worker runs (the prefork pool is -c 1 already)
+_ONE_JOB = threading.Lock()
+
+
+@dataclass
+class JobInputs:
+    """A training job's world as read from the database at its start."""
+
+    params: dict[str, Any]
+    hyper: TrainHyperParams
+    data: TrainingData
+    dataset: dict[str, Any]
+    core_set_version: dict[str, Any] | None
+    base: DetectorModel | None
+    augmentation: dict[str, Any] | None  # the dataset's policy
+    started_at: float  # epoch seconds of the job's first start (all attempts)
+    progress: dict[str, Any]  # as the last attempt left it
 
 
 def run_training(ctx: JobContext, runtime: Runtime) -> dict[str, Any]:
-    """Run a pretrain or replay_finetune job."""
-    raise RuntimeError("training jobs are not wired yet")
+    """Run a pretrain or replay_finetune job; a job whose model already exists returns it at once."""
+    with _ONE_JOB:
+        torch.set_num_threads(max(1, runtime.settings.torch_threads))
+        with runtime.sessions() as session:
+            done = model_of_job(session, ctx.job_id)
+        if done is not None:
+            log.info("job %s: model %s already stored; nothing to do", ctx.job_id, done.id)
+            return _result(done)
+        with tempfile.TemporaryDirectory(prefix=f"c4l-job{ctx.job_id}-") as tmp:
+            return _train(ctx, runtime, Path(tmp))
+
+
+def _read_inputs(session: Session, ctx: JobContext, runtime: Runtime) -> JobInputs:
+    params = ctx.params
+    hyper = TrainHyperParams.model_validate(params["hyper"])
+    base = session.get(DetectorModel, params["base_model_id"]) if params.get("base_model_id") else None
+    if params.get("base_model_id") and base is None:
+        raise LookupError(f"model {params['base_model_id']} not found")
+    data = load_training_data(
+        session,
+        runtime.blobs,
+        dataset_id=params["dataset_id"],
+        core_set_version_id=params.get("core_set_version_id"),
+        classes=list(base.classes) if base is not None else None,
+    )
+    if not data.train:
+        raise ValueError(f"dataset {params['dataset_id']} has no training images")
+    dataset = session.get(Dataset, params["dataset_id"])
+    dataset_info = {
+        "id": dataset.id,
+        "name": dataset.name,
+        "kind": dataset.kind,
+        "scenario_id": dataset.scenario_id,
+        "partition": dataset.partition,
+        "seed": dataset.seed,
+        "split_counts": data.split_counts,
+        "categories": dataset.categories,
+    }
+    core_info = None
+    if params.get("core_set_version_id") is not None:
+        version = session.get(CoreSetVersion, params["core_set_version_id"])
+        if version is None:
+            raise LookupError(f"core-set version {params['core_set_version_id']} not found")
+        core_info = {
+            "id": version.id,
+            "core_set_id": version.core_set_id,
+            "version": version.version,
+            "n_members": len(data.core),
+        }
+    job = session.get(Job, ctx.job_id)
+    started = as_utc(job.started_at).timestamp() if job is not None and job.started_at else time.time()
+    previous = dict(job.progress or {}) if job is not None else {}
+    return JobInputs(
+        params, hyper, data, dataset_info, core_info, base, dataset.augmentation, started, previous
+    )
+
+
+def _augmentation(inputs: JobInputs) -> AugmentationPolicy | None:
+    """The dataset's policy for corner training samples, or None (hyper.augment off, or zero copies)."""
+    if not inputs.hyper.augment or inputs.augmentation is None:
+        return None
+    policy = AugmentationPolicy.from_dict(dict(inputs.augmentation))
+    return policy if policy.copies > 0 and policy.transforms else None
+
+
+def _build_model(inputs: JobInputs, blobs: BlobStore) -> tuple[torch.nn.Module, tuple[int, int]]:
+    """The detector to train and its (width, height) input size: a fine-tune keeps its base model's, a
+    pretrain takes the data's native size so nothing is resized."""
+    base_state, input_size = None, inputs.data.input_size
+    if inputs.base is not None:
+        base_state, base_meta = fetch_weights(blobs, inputs.base.weights_sha256)
+        size = base_meta.get("input_size") or {}
+        input_size = (int(size.get("width") or input_size[0]), int(size.get("height") or input_size[1]))
+    seed_everything(inputs.hyper.seed)  # initial weights depend on the seed only
+    model = build_detector(
+        inputs.params["detector"],
+        len(inputs.data.classes) + 1,
+        weights=inputs.params.get("weights"),
+        min_size=min(input_size),
+        max_size=max(input_size),
+    )
+    if base_state is not None:
+        model.load_state_dict(base_state)
+    model.to(torch.device("cuda" if torch.cuda.is_available() else "cpu"))
+    return model, input_size
+
+
+def _train_config(hyper: TrainHyperParams, *, replay: bool) -> TrainConfig:
+    """The engine's config from the job's hyper-parameters (core_fraction only matters with a core set)."""
+    fields = hyper.model_dump(exclude={"augment", "core_fraction"})
+    return TrainConfig(**fields, core_fraction=hyper.core_fraction if replay else None)
+
+
+def _replay_summary(
+    core_set: DetectionDataset | None, train_set: DetectionDataset, config: TrainConfig
+) -> dict[str, Any]:
+    """How every batch is mixed, for the card (the engine builds the same sampler)."""
+    n_core = len(core_set) if core_set is not None else 0
+    sampler = ReplaySampler(
+        n_core, len(train_set), config.batch_size, core_fraction=config.core_fraction, seed=config.seed
+    )
+    return {
+        "n_core": n_core,
+        "n_corner": len(train_set),
+        "core_per_batch": sampler.core_per_batch,
+        "corner_per_batch": sampler.corner_per_batch,
+        "core_fraction": config.core_fraction,
+        "steps_per_epoch": len(sampler),
+    }
+
+
+def _resume_state(ctx: JobContext, blobs: BlobStore, workdir: Path) -> TrainState | None:
+    """The last epoch's training state when this job ran before (redelivered or requeued), else None."""
+    if not ctx.checkpoint:
+        return None
+    state = fetch_train_state(blobs, ctx.checkpoint, workdir)
+    if state is not None:
+        log.info(
+            "job %s attempt %s: resuming from the epoch-%s checkpoint", ctx.job_id, ctx.attempts, state.epoch
+        )
+    return state
+
+
+def _train(ctx: JobContext, runtime: Runtime, workdir: Path) -> dict[str, Any]:
+    blobs = runtime.blobs
+    ctx.progress(stage="loading")
+    with runtime.sessions() as session:
+        inputs = _read_inputs(session, ctx, runtime)
+    data, policy = inputs.data, _augmentation(inputs)
+    model, input_size = _build_model(inputs, blobs)
+    train_set = (
+        DetectionDataset(data.train, build_augmentation(policy), copies=policy.copies)
+        if policy
+        else DetectionDataset(data.train)
+    )
+    val_set = DetectionDataset(data.val) if data.val else None
+    core_set = DetectionDataset(data.core) if data.core else None
+    config = _train_config(inputs.hyper, replay=core_set is not None)
+    resume = _resume_state(ctx, blobs, workdir)
+    resumed_from = resume.epoch if resume is not None else None
+    progress = _Progress(ctx, resumed_from, inputs.progress)
+
+    def on_epoch_end(result: EpochResult, state: TrainState) -> None:
+        sha = store_train_state(blobs, state, workdir, result.epoch)
+        ctx.save_checkpoint(sha, result.epoch)
+        progress.epoch_done(result)
+
+    ctx.check_cancelled()
+    try:
+        outcome = fit(
+            model,
+            train_set,
+            val_set,
+            core_set,
+            config,
+            on_step=progress.step,
+            on_epoch_end=on_epoch_end,
+            resume=resume,
+            val_metric=_val_ap(data),
+        )
+    except TrainingCancelled as exc:
+        log.info("job %s cancelled at epoch %s, step %s", ctx.job_id, exc.epoch, exc.step)
+        raise JobCancelled(str(exc)) from exc
+
+    ctx.progress(stage="saving")
+    params = inputs.params
+    meta = weights_metadata(params, classes=data.classes, input_size=input_size)
+    sha = store_weights(blobs, {k: v.detach().cpu() for k, v in model.state_dict().items()}, meta, workdir)
+    card = model_card(
+        job_id=ctx.job_id,
+        params=params,
+        weights_meta=meta,
+        fit=outcome,
+        dataset=inputs.dataset,
+        core_set_version=inputs.core_set_version,
+        replay=_replay_summary(core_set, train_set, config),
+        augmentation=policy.to_dict() if policy else None,
+        wall_time_s=time.time() - inputs.started_at,
+        attempts=ctx.attempts,
+        resumed_from_epoch=resumed_from,
+        torch_threads=torch.get_num_threads(),
+    )
+    row = insert_model(
+        runtime.sessions,
+        job_id=ctx.job_id,
+        name=params.get("name") or f"{params['detector']}-job{ctx.job_id}",
+        architecture=params["detector"],
+        classes=data.classes,
+        card=card,
+        weights_sha256=sha,
+        parent_id=inputs.base.id if inputs.base is not None else None,
+    )
+    ctx.progress(stage="done", eta_s=0.0)
+    log.info(
+        "job %s: model %s stored (weights %s, best val AP %s at epoch %s)",
+        ctx.job_id,
+        row.id,
+        sha[:12],
+        outcome.best_metric,
+        outcome.best_epoch,
+    )
+    return _result(row, outcome)
+
+
+def _val_ap(data: TrainingData) -> Callable[[list[dict[str, Any]]], float] | None:
+    """Model selection metric: COCO AP on the val split, or None when val has no boxes to score against."""
+    gt = coco_ground_truth(data.val, data.sizes, data.classes)
+    if not gt["annotations"]:
+        return None
+    from c4l.ml.metrics import coco_metrics
+
+    def val_ap(detections: list[dict[str, Any]]) -> float:
+        return float(coco_metrics(gt, detections, per_class=False)["ap"])
+
+    return val_ap
+
+
+class _Progress:
+    """Per-step progress for GET /jobs/{id}, and the cancel check: stop within one step of seeing it."""
+
+    def __init__(self, ctx: JobContext, resumed_from: int | None, previous: dict[str, Any]) -> None:
+        self.ctx = ctx
+        self.images = 0
+        self.seconds = 0.0
+        self.steps = 0
+        history = list(previous.get("epoch_history") or []) if resumed_from else []
+        self.history = [h for h in history if h["epoch"] <= (resumed_from or 0)]
+        if resumed_from is not None:
+            resumes = list(previous.get("resumes") or [])
+            resumes.append({"attempt": ctx.attempts, "from_epoch": resumed_from, "at": utcnow().isoformat()})
+            ctx.progress(resumed_from_epoch=resumed_from, resumes=resumes, epoch_history=self.history)
+        ctx.progress(stage="train", attempt=ctx.attempts)
+
+    def step(self, info: StepInfo) -> bool:
+        self.images += info.images
+        self.seconds += info.seconds
+        self.steps += 1
+        per_step = self.seconds / self.steps
+        self.ctx.progress(
+            epoch=info.epoch,
+            epochs=info.epochs,
+            step=info.step,
+            total_steps=info.total_steps,
+            epoch_step=info.epoch_step,
+            epoch_steps=info.epoch_steps,
+            loss=round(info.loss, 5),
+            losses={k: round(v, 5) for k, v in info.losses.items()},
+            lr=info.lr,
+            eta_s=round(per_step * (info.total_steps - info.step), 1),
+            images_per_s=round(self.images / self.seconds, 2) if self.seconds > 0 else None,
+            train_images=self.images,
+            train_seconds=round(self.seconds, 3),
+        )
+        return not self.ctx.cancelled()
+
+    def epoch_done(self, result: EpochResult) -> None:
+        self.history.append(
+            {
+                "epoch": result.epoch,
+                "loss": round(result.train.loss, 5),
+                "val_ap": result.val_metric,
+                "images_per_s": round(result.train.images_per_s, 2),
+                "train_seconds": round(result.train.seconds, 3),
+            }
+        )
+        self.ctx.progress(epoch_history=list(self.history), checkpoint_epoch=result.epoch)
+
+
+def _result(row: DetectorModel, outcome: FitResult | None = None) -> dict[str, Any]:
+    best = (row.card or {}).get("best_val") or {}
+    result = {
+        "model_id": row.id,
+        "weights_sha256": row.weights_sha256,
+        "best_val_ap": best.get("value"),
+        "best_epoch": best.get("epoch"),
+    }
+    if outcome is not None:
+        result["global_step"] = outcome.global_step
+    return result

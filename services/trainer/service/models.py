@@ -1,0 +1,29 @@
+"""Read trained detectors and their cards."""
+
+from __future__ import annotations
+
+from sqlalchemy import select
+from sqlalchemy.orm import Session
+
+from c4l.db.models import DetectorModel
+from c4l.errors import not_found
+
+
+def list_models(
+    session: Session, *, architecture: str | None, parent_id: int | None, limit: int
+) -> list[DetectorModel]:
+    """List models, newest first, optionally of one architecture or one parent."""
+    query = select(DetectorModel).order_by(DetectorModel.id.desc()).limit(limit)
+    if architecture:
+        query = query.where(DetectorModel.architecture == architecture)
+    if parent_id is not None:
+        query = query.where(DetectorModel.parent_id == parent_id)
+    return list(session.scalars(query))
+
+
+def get_model(session: Session, model_id: int) -> DetectorModel:
+    """Return one model or raise the 404 that names it."""
+    row = session.get(DetectorModel, model_id)
+    if row is None:
+        raise not_found("model", model_id)
+    return row
