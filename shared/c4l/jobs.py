@@ -25,6 +25,9 @@ from c4l.queue.contracts import QUEUE_FOR_KIND, TASK_FOR_QUEUE, JobMessage, task
 
 log = logging.getLogger(__name__)
 
+# a cancel is seen within one training step: each step costs far more than this poll
+CANCEL_POLL_S = 0.5
+
 
 class JobCancelled(Exception):
     """Raised inside a job when a user asked to cancel it."""
@@ -134,6 +137,7 @@ class JobContext:
         self.checkpoint_epoch = job.checkpoint_epoch
         self._progress: dict[str, Any] = dict(job.progress or {})
         self._cancel = False
+        self._cancel_checked = time.monotonic()
         self._lock = threading.Lock()
         self._dirty = True
         self._stop = threading.Event()
@@ -156,10 +160,16 @@ class JobContext:
             self._dirty = True
 
     def cancelled(self) -> bool:
+        """Whether a user asked to stop; polled from the database at most every CANCEL_POLL_S (a step's cost)."""
+        now = time.monotonic()
+        if not self._cancel and now - self._cancel_checked > CANCEL_POLL_S:
+            self._cancel_checked = now
+            with self.factory() as session:
+                self._cancel = bool(session.scalar(select(Job.cancel_requested).where(Job.id == self.job_id)))
         return self._cancel
 
     def check_cancelled(self) -> None:
-        if self._cancel:
+        if self.cancelled():
             raise JobCancelled(f"job {self.job_id} cancelled")
 
     def save_checkpoint(self, blob_sha: str, epoch: int) -> None:

@@ -2,9 +2,7 @@
 
 from __future__ import annotations
 
-import json
 import logging
-import struct
 from pathlib import Path
 from typing import Any
 
@@ -55,28 +53,9 @@ def store_weights(blobs: BlobStore, state: StateDict, metadata: dict[str, Any], 
     """Write final weights plus their run-independent card as safetensors into the blob store."""
     path = save_weights(state, workdir / "weights.safetensors", metadata)
     try:
-        canonicalise_header(path)
         return blobs.put_file(path)
     finally:
         path.unlink(missing_ok=True)
-
-
-def canonicalise_header(path: Path) -> None:
-    """Sort the safetensors `__metadata__` keys in place, so equal weights give equal bytes (and sha256).
-
-    safetensors writes that map from a Rust HashMap, whose order changes from process to process. The header
-    keeps its length (padded with spaces, as the format allows), so no tensor offset moves.
-    """
-    data = path.read_bytes()
-    (length,) = struct.unpack("<Q", data[:8])
-    header = json.loads(data[8 : 8 + length])
-    if isinstance(header.get("__metadata__"), dict):
-        header["__metadata__"] = dict(sorted(header["__metadata__"].items()))
-    text = json.dumps(header, separators=(",", ":"), ensure_ascii=False).encode()
-    if len(text) > length:
-        log.warning("%s: canonical safetensors header is longer than the original; left as written", path)
-        return
-    path.write_bytes(data[:8] + text + b" " * (length - len(text)) + data[8 + length :])
 
 
 def model_of_job(session: Session, job_id: int) -> DetectorModel | None:

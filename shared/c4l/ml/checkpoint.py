@@ -130,10 +130,28 @@ def _write(path: Path, tensors: dict[str, torch.Tensor], header: dict[str, str])
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.tmp")
     save_file(tensors, str(tmp), metadata=header)
+    _canonicalise_header(tmp)
     with open(tmp, "rb") as f:
         os.fsync(f.fileno())
     os.replace(tmp, path)
     return path
+
+
+def _canonicalise_header(path: Path) -> None:
+    """Sort the safetensors `__metadata__` keys in place, so equal weights give equal bytes (and sha256).
+
+    safetensors writes that map from a Rust HashMap, whose order changes from process to process. The header
+    keeps its length (padded with spaces, as the format allows), so no tensor offset moves.
+    """
+    data = path.read_bytes()
+    (length,) = struct.unpack("<Q", data[:8])
+    header = json.loads(data[8 : 8 + length])
+    if isinstance(header.get("__metadata__"), dict):
+        header["__metadata__"] = dict(sorted(header["__metadata__"].items()))
+    text = json.dumps(header, separators=(",", ":"), ensure_ascii=False).encode()
+    if len(text) > length:
+        return  # cannot happen: sorting keys never lengthens the JSON
+    path.write_bytes(data[:8] + text + b" " * (length - len(text)) + data[8 + length :])
 
 
 def _read(path: Path) -> tuple[StateDict, dict[str, str]]:

@@ -200,3 +200,18 @@ def test_corrupt_and_mismatched_files_are_clear_errors(trained_state: TrainState
         load_train_state(truncated)
     with pytest.raises(CheckpointError, match="cannot read"):
         load_weights(tmp_path / "missing.safetensors")
+
+
+def test_equal_weights_give_equal_bytes(tmp_path) -> None:
+    """safetensors writes its metadata map in hash order; we canonicalise it so sha256 means "same weights"."""
+    import hashlib
+
+    import torch
+
+    from c4l.ml.checkpoint import save_weights
+
+    state = {"a.weight": torch.arange(6.0).reshape(2, 3), "b.bias": torch.ones(3)}
+    card = {f"key{i}": i for i in range(20)}
+    digests = {hashlib.sha256(save_weights(state, tmp_path / f"w{i}.safetensors", card).read_bytes()).hexdigest()
+               for i in range(5)}
+    assert len(digests) == 1
