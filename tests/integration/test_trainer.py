@@ -356,3 +356,19 @@ def test_cli_shows_lists_and_reads_models(world: World, pretrained: dict) -> Non
     assert code == 1 and "job 99999 not found" in output
     code, output = run_cli(world, "jobs", "submit", "pretrain", "--dataset", "99999", "--no-wait")
     assert code == 1 and "dataset 99999 not found" in output
+
+
+def test_weights_download_is_safetensors_with_the_stored_hash(world: World, pretrained: dict) -> None:
+    import hashlib
+
+    from safetensors import safe_open
+
+    model = pretrained["model"]
+    response = world.client.get(f"{world.trainer}/v1/models/{model['id']}/weights")
+    assert response.status_code == 200
+    assert hashlib.sha256(response.content).hexdigest() == model["weights_sha256"]
+    path = world.stack.data_dir / "downloaded.safetensors"
+    path.write_bytes(response.content)
+    with safe_open(str(path), framework="pt") as handle:
+        assert "head.regression_head.bbox_reg.bias" in set(handle.keys())
+    assert world.client.get(f"{world.trainer}/v1/models/99999/weights").status_code == 404

@@ -3,10 +3,11 @@
 from __future__ import annotations
 
 from fastapi import APIRouter, Query
+from fastapi.responses import FileResponse
 
 from c4l.schemas.models import ModelRead
-from c4l.web.deps import SessionDep
-from trainer.service.models import get_model, list_models
+from c4l.web.deps import SessionDep, StoreDep
+from trainer.service.models import get_model, list_models, weights_path
 
 router = APIRouter(prefix="/models", tags=["models"])
 
@@ -25,3 +26,11 @@ def read_models(
 @router.get("/{model_id}", response_model=ModelRead)
 def read_model(model_id: int, session: SessionDep) -> ModelRead:
     return ModelRead.model_validate(get_model(session, model_id))
+
+
+@router.get("/{model_id}/weights", response_class=FileResponse,
+            responses={200: {"content": {"application/octet-stream": {}}}})
+def read_weights(model_id: int, session: SessionDep, blobs: StoreDep) -> FileResponse:
+    """The model's safetensors weights (never a pickle), to run it elsewhere."""
+    path = weights_path(session, blobs=blobs, model_id=model_id)
+    return FileResponse(path, media_type="application/octet-stream", filename=f"model-{model_id}.safetensors")

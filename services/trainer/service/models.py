@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
+from c4l.blobs import BlobNotFoundError, BlobStore
 from c4l.db.models import DetectorModel
-from c4l.errors import not_found
+from c4l.errors import InvalidInputError, NotFoundError, not_found
 
 
 def list_models(
@@ -27,3 +30,14 @@ def get_model(session: Session, model_id: int) -> DetectorModel:
     if row is None:
         raise not_found("model", model_id)
     return row
+
+
+def weights_path(session: Session, *, blobs: BlobStore, model_id: int) -> Path:
+    """Return a local file with the model's weights, or 404/422 naming what is missing."""
+    model = get_model(session, model_id)
+    if model.weights_sha256 is None:
+        raise InvalidInputError(f"model {model_id} has no weights")
+    try:
+        return blobs.local_path(model.weights_sha256)
+    except BlobNotFoundError:
+        raise NotFoundError(f"weights blob of model {model_id} is missing from the blob store") from None
