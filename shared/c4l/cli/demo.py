@@ -1,0 +1,62 @@
+"""`c4l demo [--quick]`: the whole VLM-C4L loop on the embedded default, through the real services."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import typer
+from rich.console import Console
+
+from c4l.cli.common import fail, writable_dir
+from c4l.cli.lock import DataDirLocked, acquire, release
+from c4l.client import ApiError
+from c4l.demo.run import DemoError
+from c4l.stack import Stack, StackError, free_port, port_is_free
+
+
+def demo(
+    quick: bool = typer.Option(False, "--quick", help="the small profile (≤ 10 minutes on 2 cores)"),
+    profile: str = typer.Option("", help="toy | quick | full (overrides --quick)"),
+    data_dir: Path = typer.Option(Path("./var"), envvar="C4L_DATA_DIR"),
+    out: Path | None = typer.Option(None, help="where results.json and report.html go (default: the run folder)"),
+    curator_port: int = typer.Option(8001, envvar="C4L_CURATOR_PORT"),
+    trainer_port: int = typer.Option(8002, envvar="C4L_TRAINER_PORT"),
+    evaluator_port: int = typer.Option(8003, envvar="C4L_EVALUATOR_PORT"),
+    any_free_ports: bool = typer.Option(False, "--any-free-ports", help="pick free ports instead of 8001-8003"),
+) -> None:
+    """Start the stack, generate DriveSynth data, run two rounds (light pollution, then fog), write a report."""
+    from c4l.demo.flow import run_demo
+    from c4l.demo.profiles import PROFILES
+
+    name = profile or ("quick" if quick else "full")
+    if name not in PROFILES:
+        fail(f"unknown profile {name!r}: use one of {', '.join(PROFILES)}")
+    writable_dir(data_dir)
+    ports = {"curator": curator_port, "trainer": trainer_port, "evaluator": evaluator_port}
+    if any_free_ports:
+        ports = {service: free_port() for service in ports}
+    for service, port in ports.items():
+        if not port_is_free("127.0.0.1", port):
+            fail(f"port {port} ({service}) is already in use: stop what holds it, pass --{service}-port, "
+                 "or use --any-free-ports")
+    try:
+        lock, stale = acquire(data_dir, "stack")
+    except DataDirLocked as exc:
+        fail(str(exc))
+    console = Console(stderr=False)
+    if stale:
+        console.print(f"note: a previous run (pid {stale}) was killed; reusing what it finished")
+    started = time.monotonic()
+    stack = Stack(data_dir=data_dir, ports=ports)
+    try:
+        results_path, report_path = run_demo(stack, PROFILES[name], data_dir, console, out)
+    except StackError as exc:
+        fail(str(exc))
+    except (ApiError, DemoError) as exc:
+        fail(f"{exc}; fix it and run the same command again (finished steps are reused)")
+    finally:
+        stack.stop()
+        release(lock)
+    console.print(f"results: {results_path}\nreport:  {report_path}\n"
+                  f"total {time.monotonic() - started:.0f} s")

@@ -1,0 +1,66 @@
+"""Example images with boxes, base model vs. the last round's model, for the report."""
+
+from __future__ import annotations
+
+import base64
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from c4l.client import SuiteClient
+from c4l.demo.profiles import DemoProfile
+
+COLOURS = {1: (255, 80, 80), 2: (80, 255, 80), 3: (80, 160, 255)}
+SCORE_THRESHOLD = 0.3
+
+
+def _load_model(client: SuiteClient, model_id: int):  # type: ignore[no-untyped-def]
+    """Download a model's safetensors weights over HTTP and build it with the ML core."""
+    from c4l.ml.checkpoint import load_weights
+    from c4l.ml.detectors import build_detector
+
+    card = client.get("trainer", f"/v1/models/{model_id}")
+    weights = client.get("trainer", f"/v1/models/{model_id}/weights")
+    with tempfile.NamedTemporaryFile(suffix=".safetensors") as handle:
+        handle.write(weights)
+        handle.flush()
+        state, _ = load_weights(handle.name)
+    model = build_detector(card["architecture"], len(card["classes"]) + 1)
+    model.load_state_dict(state)
+    return model.eval()
+
+
+def _draw(image: np.ndarray, prediction: dict[str, Any]) -> str:
+    import cv2
+
+    canvas = image.copy()
+    for box, score, label in zip(prediction["boxes"].tolist(), prediction["scores"].tolist(),
+                                 prediction["labels"].tolist(), strict=True):
+        if score < SCORE_THRESHOLD:
+            continue
+        x0, y0, x1, y1 = (int(round(v)) for v in box)
+        cv2.rectangle(canvas, (x0, y0), (x1, y1), COLOURS.get(int(label), (255, 255, 0)), 1)
+    ok, png = cv2.imencode(".png", cv2.cvtColor(canvas, cv2.COLOR_RGB2BGR))
+    return base64.b64encode(png.tobytes()).decode() if ok else ""
+
+
+def example_images(client: SuiteClient, external: dict[str, Path], before_id: int, after_id: int,
+                   profile: DemoProfile, per_scenario: int = 2) -> list[dict[str, Any]]:
+    """Draw the detections of both models on the first images of each external test set."""
+    import cv2
+    import torch
+
+    models = {"base": _load_model(client, before_id), "after": _load_model(client, after_id)}
+    examples = []
+    for scenario, folder in external.items():
+        for path in sorted((folder / "images").iterdir())[:per_scenario]:
+            image = cv2.cvtColor(cv2.imread(str(path)), cv2.COLOR_BGR2RGB)
+            tensor = torch.from_numpy(image).permute(2, 0, 1).float() / 255.0
+            images = []
+            with torch.inference_mode():
+                for label, model in models.items():
+                    images.append((f"{label} model", _draw(image, model([tensor])[0])))
+            examples.append({"title": f"{scenario}: {path.name}", "images": images})
+    return examples

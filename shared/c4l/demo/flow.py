@@ -1,0 +1,199 @@
+"""The demo's storyline: data → VLM → stack → uploads → base model → round 1 → round 2 → report."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import time
+from pathlib import Path
+from typing import Any
+
+from rich.console import Console
+
+from c4l.client import SuiteClient
+from c4l.demo.data import prepare_data
+from c4l.demo.examples import example_images
+from c4l.demo.profiles import DemoProfile
+from c4l.demo.report import CORNER_METRICS, ROUTINE_METRICS, print_tables, write_report
+from c4l.demo.run import ROUTINE_RATIOS, DemoRunner
+from c4l.stack import Stack
+
+
+def ensure_demo_vlm(data_dir: Path, profile: DemoProfile, console: Console) -> dict[str, Any]:
+    """Train the offline demo VLM once (cached under the data dir) and return its card."""
+    from c4l.ml.vlm.demo import read_card, train_demo_vlm
+    from c4l.ml.vlm.resolve import demo_vlm_dir
+
+    target = demo_vlm_dir(data_dir)
+    try:
+        return read_card(target)
+    except (FileNotFoundError, OSError, ValueError, KeyError):
+        pass
+    console.print(f"training the demo VLM on {profile.vlm_images} DriveSynth images (cached in {target}) ...")
+    started = time.monotonic()
+    report = train_demo_vlm(target, n_images=profile.vlm_images, epochs=profile.vlm_epochs, seed=profile.seed,
+                            eval_n=max(120, profile.vlm_images // 3))
+    console.print(f"demo VLM trained in {time.monotonic() - started:.0f} s")
+    del report
+    return read_card(target)
+
+
+def _external_ground_truth(folder: Path) -> bytes:
+    """DriveSynth's COCO file with each image's sha256, so the evaluator ties it to the uploaded bytes."""
+    coco = json.loads((folder / "annotations.json").read_text())
+    for image in coco["images"]:
+        image["sha256"] = hashlib.sha256((folder / "images" / image["file_name"]).read_bytes()).hexdigest()
+    return json.dumps(coco).encode()
+
+
+def _metrics_by_target(client: SuiteClient, model_id: int) -> dict[str, dict[str, Any]]:
+    return {t["target"]: t for t in client.get("evaluator", f"/v1/models/{model_id}/metrics")["targets"]}
+
+
+def _cell(target: dict[str, Any] | None, metric: str) -> dict[str, Any] | None:
+    if target is None or metric not in target["metrics"]:
+        return None
+    return {"value": target["metrics"][metric], "evaluation_id": target["evaluation_id"],
+            "metric_row_id": target["metric_row_ids"][metric], "target": target["target"]}
+
+
+def run_demo(stack: Stack, profile: DemoProfile, data_dir: Path, console: Console,
+             out: Path | None = None) -> tuple[Path, Path]:
+    """Run the whole demo and return the paths of results.json and report.html."""
+    root = data_dir / "demo" / profile.name
+    started = time.monotonic()
+    console.rule(f"VLM-C4L demo · profile {profile.name}")
+    data = prepare_data(root / "data", profile)
+    vlm_card = ensure_demo_vlm(data_dir, profile, console)
+    console.print("starting the stack ...")
+    stack.start(timeout_s=120)
+    for name, url in stack.urls.items():
+        console.print(f"  {name:<10} {url}")
+    client = SuiteClient(stack.urls["curator"], stack.urls["trainer"], stack.urls["evaluator"])
+    runner = DemoRunner(client, profile, root, console)
+    state = runner.state
+
+    # routine data, external test sets, the corner pool: all uploaded over HTTP
+    routine_batch = runner._timed("upload", lambda: runner.upload("routine_batch", data.routine, "routine (clear)"))
+    routine = runner.dataset("routine_dataset", {"name": "routine", "batch_ids": [routine_batch],
+                                                 "partition": "random", "ratios": ROUTINE_RATIOS,
+                                                 "seed": profile.seed})
+    externals: dict[str, dict[str, Any]] = {}
+    for scenario, folder in data.external.items():
+        runner.upload(f"external_{scenario}_batch", folder, f"external {scenario}")
+        sha = state.remember(f"external_{scenario}_gt", lambda f=folder: client.post(
+            "evaluator", "/v1/ground-truths", content=_external_ground_truth(f),
+            headers={"content-type": "application/json"})["sha256"])
+        externals[scenario] = {"gt_sha256": sha, "scenario": scenario, "label": f"external {scenario}"}
+    pool_batch = runner._timed("upload", lambda: runner.upload("pool_batch", data.pool, "corner pool (mixed)"))
+
+    # the base detector on the routine set (the paper's "Waymo" model)
+    hyper = runner.hyper(epochs=profile.pretrain_epochs, lr=profile.lr, freeze=False)
+    tries = runner.retry_if_failed("pretrain_job", "trainer", lambda j: f"/v1/jobs/{j}")
+    key = "demo-pretrain-" + hashlib.sha256(json.dumps([routine["id"], hyper, tries]).encode()).hexdigest()[:16]
+    pretrain = state.remember("pretrain_job", lambda: client.post("trainer", "/v1/jobs", json={
+        "kind": "pretrain", "name": "base (routine)", "dataset_id": routine["id"], "hyper": hyper,
+        "idempotency_key": key})["id"])
+    base_model = runner._timed("pretrain", lambda: runner.wait_job(pretrain, "pre-training on routine"))[
+        "result"]["model_id"]
+    core = state.remember("core_set", lambda: client.post("evaluator", "/v1/core-sets", json={
+        "name": f"demo-{profile.name}-{routine['id']}", "dataset_id": routine["id"], "split": "train",
+        "strategy": "random", "size": profile.core_size, "seed": profile.seed})["id"])
+
+    routine_test = {"dataset_id": routine["id"], "split": "test", "label": "routine test"}
+    fixed_targets = [routine_test, *externals.values()]
+    runner._timed("evaluate", lambda: runner.evaluate("base_evaluation", base_model, fixed_targets))
+
+    # the rounds: light pollution, then fog
+    models = [("base", base_model)]
+    rounds: list[dict[str, Any]] = []
+    scenario_tests: dict[str, dict[str, Any]] = {}
+    parent = base_model
+    for index, scenario in enumerate(profile.rounds, start=1):
+        body = {
+            "scenario": scenario, "batch_ids": [pool_batch], "base_model_id": parent, "core_set_id": core,
+            "seed": profile.seed, "tau": profile.tau, "n_copies": profile.n_copies,
+            "hyper": runner.hyper(epochs=profile.finetune_epochs, lr=profile.finetune_lr,
+                                  freeze=profile.freeze_backbone),
+            "test_sets": [routine_test, *scenario_tests.values(), *externals.values()],
+            "idempotency_key": f"demo-{profile.name}-{routine['id']}-{pool_batch}-round-{index}",
+        }
+        rnd = runner._timed(f"round_{index}", lambda b=body, i=index, s=scenario: runner.run_round(i, s, b))
+        outputs = rnd["outputs"]
+        scenario_tests[scenario] = {"dataset_id": outputs["dataset_id"], "split": "test",
+                                    "label": f"{scenario} test"}
+        models.append((f"after round {index} ({scenario})", outputs["model_id"]))
+        parent = outputs["model_id"]
+        rounds.append({"index": index, "scenario": scenario, "round_id": rnd["id"], "tau": profile.tau,
+                       **{k: v for k, v in outputs.items() if k != "train_progress"}})
+
+    # fill the matrix: every model on every test set (what a round did not evaluate yet)
+    all_targets = [routine_test, *scenario_tests.values(), *externals.values()]
+    for _label, model_id in models:
+        have = _metrics_by_target(client, model_id)
+        missing = [t for t in all_targets if _target_key(t) not in have]
+        if missing:
+            runner._timed("evaluate", lambda m=model_id, t=missing: runner.evaluate(
+                f"fill_{m}_{len(t)}", m, t))
+
+    results = _collect(client, profile, vlm_card, models, routine_test, scenario_tests, externals, rounds)
+    results["timings_s"] = {**runner.timings, "total_this_run": round(time.monotonic() - started, 1)}
+    print_tables(results, console)
+    examples = example_images(client, data.external, models[0][1], models[-1][1], profile)
+    out_dir = out or root
+    return write_report(out_dir, results, examples)
+
+
+def _target_key(target: dict[str, Any]) -> str:
+    if "gt_sha256" in target:
+        return f"gt:{target['gt_sha256']}"
+    return f"dataset:{target['dataset_id']}:{target['split']}"
+
+
+def _collect(client: SuiteClient, profile: DemoProfile, vlm_card: dict[str, Any], models: list[tuple[str, int]],
+             routine_test: dict[str, Any], scenario_tests: dict[str, dict[str, Any]],
+             externals: dict[str, dict[str, Any]], rounds: list[dict[str, Any]]) -> dict[str, Any]:
+    """Assemble results.json: every number with the evaluation and metric row it comes from."""
+    table, external_table = [], []
+    for label, model_id in models:
+        metrics = _metrics_by_target(client, model_id)
+        routine = metrics.get(_target_key(routine_test))
+        table.append({
+            "label": label, "model_id": model_id,
+            "routine": {m: _cell(routine, m) for m in ROUTINE_METRICS},
+            "corner": {s: {m: _cell(metrics.get(_target_key(t)), m) for m in CORNER_METRICS}
+                       for s, t in scenario_tests.items()},
+        })
+        external_table.append({
+            "label": label, "model_id": model_id,
+            "routine": {m: _cell(routine, m) for m in ROUTINE_METRICS},
+            "corner": {s: {m: _cell(metrics.get(_target_key(t)), m) for m in CORNER_METRICS}
+                       for s, t in externals.items()},
+        })
+    status = client.get("evaluator", "/v1/scenarios/status", params={"model_id": models[-1][1]})
+    row_labels = {model_id: label for label, model_id in models}
+    matrix = {
+        "rows": [row_labels.get(r["model_id"], f"model {r['model_id']}") for r in status["rows"]],
+        "columns": [{"target": c["target"], "label": c["label"] or c["target"], "scenario": c["scenario"]}
+                    for c in status["columns"]],
+        "values": status["matrix"], "metric_row_ids": status["metric_row_ids"],
+        "backward_transfer": status["backward_transfer"], "scenarios": status["scenarios"],
+    }
+    for rnd in rounds:
+        dataset = client.get("curator", f"/v1/datasets/{rnd['dataset_id']}")
+        rnd["dataset"] = {k: dataset.get(k) for k in ("id", "counts", "confidence", "ks", "threshold")}
+        rnd["confidences"] = _split_confidences(client, rnd["dataset_id"])
+        proposal = client.get("evaluator", f"/v1/core-proposals/{rnd['proposal_id']}")
+        rnd["sigmas"] = [item["sigma"] for item in proposal.get("items", [])]
+        rnd["n_selected"] = sum(1 for item in proposal.get("items", []) if item.get("selected"))
+    return {"profile": profile.to_dict(), "vlm": vlm_card.get("vlm_id") or vlm_card.get("model_name"),
+            "scenarios": list(scenario_tests), "table": table, "external_table": external_table,
+            "forgetting_matrix": matrix, "rounds": rounds}
+
+
+def _split_confidences(client: SuiteClient, dataset_id: int) -> dict[str, list[float]]:
+    series: dict[str, list[float]] = {}
+    for split in ("train", "val", "test"):
+        coco = client.get("curator", f"/v1/datasets/{dataset_id}/coco", params={"split": split})
+        series[split] = [img["confidence"] for img in coco["images"] if img.get("confidence") is not None]
+    return series

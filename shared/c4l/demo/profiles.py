@@ -1,0 +1,43 @@
+"""Sizes of a demo run: `toy` for CI, `quick` for the README (≤ 10 minutes), `full` for a closer look."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+
+@dataclass(frozen=True)
+class DemoProfile:
+    name: str
+    size: tuple[int, int]
+    n_routine: int            # clear images: the routine ("Waymo") set, split 8:1:1
+    n_pool: int               # mixed corner pool uploaded over HTTP
+    n_external: int           # per corner case: a fixed external test set no partitioning touches
+    pretrain_epochs: int
+    finetune_epochs: int
+    batch_size: int
+    core_size: int            # initial core set drawn from the routine train split
+    vlm_images: int
+    vlm_epochs: int
+    tau: float = 0.4
+    n_copies: int = 8
+    lr: float = 2e-3
+    finetune_lr: float = 1e-3
+    freeze_backbone: bool = False
+    seed: int = 0
+    rounds: tuple[str, ...] = ("light_pollution", "fog")
+    pool_mix: dict[str, float] = field(default_factory=lambda: {
+        "clear": 0.2, "fog": 0.25, "light_pollution": 0.25, "rain": 0.1, "snow": 0.1, "night": 0.1})
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+PROFILES = {
+    "toy": DemoProfile("toy", size=(128, 80), n_routine=40, n_pool=60, n_external=10, pretrain_epochs=1,
+                       finetune_epochs=1, batch_size=8, core_size=8, vlm_images=240, vlm_epochs=3, n_copies=4),
+    "quick": DemoProfile("quick", size=(256, 160), n_routine=400, n_pool=500, n_external=80, pretrain_epochs=8,
+                         finetune_epochs=5, batch_size=8, core_size=40, vlm_images=900, vlm_epochs=12),
+    "full": DemoProfile("full", size=(320, 192), n_routine=1000, n_pool=1200, n_external=200, pretrain_epochs=12,
+                        finetune_epochs=8, batch_size=8, core_size=100, vlm_images=1500, vlm_epochs=15),
+}

@@ -1,0 +1,148 @@
+"""The demo's outputs: the Table-2-shaped table (rich), results.json and a self-contained report.html."""
+
+from __future__ import annotations
+
+import base64
+import html
+import io
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+CORNER_METRICS = ("ap", "ap50", "ap75", "ar1", "ar10", "ar100")
+ROUTINE_METRICS = ("ap", "ar100")
+
+
+def table_rows(results: dict[str, Any]) -> tuple[list[str], list[list[str]]]:
+    """Header and rows in the shape of the paper's Table 2 (values ×100, as the paper prints them)."""
+    header = ["model", "routine AP", "routine AR100"]
+    for scenario in results["scenarios"]:
+        header += [f"{scenario} {m.upper()}" for m in CORNER_METRICS]
+    rows = []
+    for row in results["table"]:
+        cells = [row["label"]]
+        for metric in ROUTINE_METRICS:
+            cells.append(_pct(row["routine"].get(metric)))
+        for scenario in results["scenarios"]:
+            values = row["corner"].get(scenario, {})
+            cells += [_pct(values.get(m)) for m in CORNER_METRICS]
+        rows.append(cells)
+    return header, rows
+
+
+def _pct(cell: dict[str, Any] | None) -> str:
+    if not cell or cell.get("value") is None:
+        return "—"
+    return f"{100 * cell['value']:.1f}"
+
+
+def print_tables(results: dict[str, Any], console) -> None:  # type: ignore[no-untyped-def]
+    """Print the main table and the forgetting matrix with rich."""
+    from rich.table import Table
+
+    header, rows = table_rows(results)
+    table = Table(title=f"VLM-C4L on DriveSynth ({results['profile']['name']}), test splits, ×100")
+    for name in header:
+        table.add_column(name, justify="right" if name != "model" else "left")
+    for row in rows:
+        table.add_row(*row)
+    console.print(table)
+    matrix = results.get("forgetting_matrix")
+    if matrix:
+        forgetting = Table(title="Forgetting matrix: AP ×100 (rows: model after round, columns: test set)")
+        forgetting.add_column("model")
+        for column in matrix["columns"]:
+            forgetting.add_column(column["label"], justify="right")
+        for label, values in zip(matrix["rows"], matrix["values"], strict=True):
+            forgetting.add_row(label, *("—" if v is None else f"{100 * v:.1f}" for v in values))
+        console.print(forgetting)
+
+
+def _figure_png(draw) -> str:  # type: ignore[no-untyped-def]
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig = draw(plt)
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format="png", dpi=90, bbox_inches="tight")
+    plt.close(fig)
+    return base64.b64encode(buffer.getvalue()).decode()
+
+
+def _ap_per_round(results: dict[str, Any]):  # type: ignore[no-untyped-def]
+    matrix = results["forgetting_matrix"]
+
+    def draw(plt):  # type: ignore[no-untyped-def]
+        fig, ax = plt.subplots(figsize=(7, 3.5))
+        for j, column in enumerate(matrix["columns"]):
+            ys = [row[j] if row[j] is not None else np.nan for row in matrix["values"]]
+            ax.plot(range(len(ys)), [100 * y for y in ys], marker="o", label=column["label"])
+        ax.set_xticks(range(len(matrix["rows"])), matrix["rows"])
+        ax.set_ylabel("AP ×100")
+        ax.set_title("AP per test set after each round")
+        ax.legend(fontsize=7)
+        return fig
+
+    return draw
+
+
+def _histograms(title: str, series: dict[str, list[float]], vline: float | None = None):  # type: ignore[no-untyped-def]
+    def draw(plt):  # type: ignore[no-untyped-def]
+        fig, ax = plt.subplots(figsize=(5, 3))
+        for label, values in series.items():
+            if values:
+                ax.hist(values, bins=20, range=(0, 1), alpha=0.5, label=f"{label} (n={len(values)})")
+        if vline is not None:
+            ax.axvline(vline, color="k", linestyle="--", label=f"τ = {vline}")
+        ax.set_title(title)
+        ax.legend(fontsize=7)
+        return fig
+
+    return draw
+
+
+def write_report(out_dir: Path, results: dict[str, Any], examples: list[dict[str, Any]]) -> tuple[Path, Path]:
+    """Write results.json and report.html (plots inline as PNG) into `out_dir`."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    results_path = out_dir / "results.json"
+    results_path.write_text(json.dumps(results, indent=2, default=str))
+    figures = []
+    if results.get("forgetting_matrix"):
+        figures.append(("AP per test set per round", _figure_png(_ap_per_round(results))))
+    for rnd in results.get("rounds", []):
+        if rnd.get("confidences"):
+            figures.append((f"Round {rnd['index']} ({rnd['scenario']}): confidence per split",
+                            _figure_png(_histograms("CLIP confidence per split", rnd["confidences"]))))
+        if rnd.get("sigmas") is not None:
+            figures.append((f"Round {rnd['index']} ({rnd['scenario']}): σ over the training split",
+                            _figure_png(_histograms("σ (augmentation disagreement)", {"σ": rnd["sigmas"]},
+                                                    vline=rnd.get("tau")))))
+    header, rows = table_rows(results)
+    parts = ["<!doctype html><meta charset='utf-8'><title>VLM-C4L demo report</title>",
+             "<style>body{font-family:sans-serif;margin:2em}td,th{padding:2px 8px;text-align:right}"
+             "td:first-child{text-align:left}table{border-collapse:collapse}tr:nth-child(even){background:#f4f4f4}"
+             "</style>",
+             f"<h1>VLM-C4L demo ({html.escape(results['profile']['name'])})</h1>",
+             f"<p>VLM: {html.escape(str(results.get('vlm')))}. Every number below is in results.json with the "
+             "evaluation and metric row it comes from.</p>",
+             "<h2>Main table (test splits, ×100)</h2><table><tr>",
+             *(f"<th>{html.escape(h)}</th>" for h in header), "</tr>"]
+    for row in rows:
+        parts.append("<tr>" + "".join(f"<td>{html.escape(c)}</td>" for c in row) + "</tr>")
+    parts.append("</table>")
+    for title, png in figures:
+        parts.append(f"<h2>{html.escape(title)}</h2><img src='data:image/png;base64,{png}'>")
+    if examples:
+        parts.append("<h2>Examples: base model vs. after the last round (score ≥ 0.3)</h2>")
+        for example in examples:
+            parts.append(f"<h3>{html.escape(example['title'])}</h3>")
+            parts.append("".join(f"<figure style='display:inline-block'><img src='data:image/png;base64,"
+                                 f"{png}'><figcaption>{html.escape(cap)}</figcaption></figure>"
+                                 for cap, png in example["images"]))
+    report_path = out_dir / "report.html"
+    report_path.write_text("\n".join(parts))
+    return results_path, report_path

@@ -1,0 +1,216 @@
+"""Drive the whole VLM-C4L loop over HTTP: upload, pre-train, two rounds, evaluations, report.
+
+Every id the demo makes is recorded in `<data_dir>/demo/<profile>/state.json` as soon as it exists, and
+training jobs carry idempotency keys, so re-running after an interruption reuses what finished.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import tarfile
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from rich.console import Console
+from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+from c4l.client import TERMINAL, ApiError, SuiteClient
+from c4l.demo.profiles import DemoProfile
+
+ROUTINE_RATIOS = [8, 1, 1]
+EXTERNAL_RATIOS = [1, 1, 98]  # external sets are only ever tested on: nearly everything in `test`
+
+
+class DemoError(RuntimeError):
+    """A step of the demo failed; the message says which and why."""
+
+
+@dataclass
+class DemoState:
+    path: Path
+    values: dict[str, Any] = field(default_factory=dict)
+
+    @classmethod
+    def load(cls, path: Path) -> DemoState:
+        values = json.loads(path.read_text()) if path.exists() else {}
+        return cls(path, values)
+
+    def remember(self, key: str, make: Callable[[], Any]) -> Any:
+        """Return the recorded value for `key`, or make it and record it at once."""
+        if key not in self.values:
+            self.values[key] = make()
+            self.save()
+        return self.values[key]
+
+    def save(self) -> None:
+        tmp = self.path.with_suffix(".tmp")
+        tmp.write_text(json.dumps(self.values, indent=2))
+        tmp.replace(self.path)
+
+
+def _tar_of(folder: Path) -> bytes:
+    buffer = io.BytesIO()
+    with tarfile.open(fileobj=buffer, mode="w") as archive:
+        for image in sorted((folder / "images").iterdir()):
+            archive.add(image, arcname=image.name)
+    return buffer.getvalue()
+
+
+class DemoRunner:
+    """One demo run against a started stack."""
+
+    def __init__(self, client: SuiteClient, profile: DemoProfile, root: Path, console: Console) -> None:
+        self.client, self.profile, self.root, self.console = client, profile, root, console
+        self.root.mkdir(parents=True, exist_ok=True)
+        self.state = DemoState.load(root / "state.json")
+        self.timings: dict[str, float] = dict(self.state.values.get("timings", {}))
+
+    # --- small helpers -------------------------------------------------------------------------------------
+    def _timed(self, name: str, action: Callable[[], Any]) -> Any:
+        started = time.monotonic()
+        value = action()
+        self.timings[name] = round(self.timings.get(name, 0.0) + time.monotonic() - started, 1)
+        self.state.values["timings"] = self.timings
+        self.state.save()
+        return value
+
+    def _progress(self) -> Progress:
+        return Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.fields[status]}"),
+                        TimeElapsedColumn(), console=self.console, transient=False)
+
+    def _still_there(self, service: str, path: str) -> bool:
+        try:
+            self.client.get(service, path)
+            return True
+        except ApiError as exc:
+            if exc.status == 404:
+                return False
+            raise
+
+    def _recorded(self, key: str, service: str, path_of: Callable[[Any], str], make: Callable[[], Any]) -> Any:
+        value = self.state.values.get(key)
+        if value is not None and not self._still_there(service, path_of(value)):
+            self.state.values.pop(key)
+        return self.state.remember(key, make)
+
+    # --- steps ---------------------------------------------------------------------------------------------
+    def upload(self, key: str, folder: Path, label: str) -> int:
+        """Upload a DriveSynth folder (images as one tar, plus annotations) and wait until it is scored."""
+        def make() -> int:
+            files = [("files", (f"{folder.name}.tar", _tar_of(folder), "application/x-tar")),
+                     ("annotations", ("annotations.json", (folder / "annotations.json").read_bytes(),
+                                      "application/json"))]
+            return self.client.post("curator", "/v1/batches", files=files, data={"name": label})["id"]
+
+        batch_id = self._recorded(key, "curator", lambda b: f"/v1/batches/{b}", make)
+        with self._progress() as progress:
+            task = progress.add_task(f"scoring {label}", total=None, status="queued")
+            while True:
+                batch = self.client.get("curator", f"/v1/batches/{batch_id}")
+                done = batch["progress"].get("done") or batch["progress"].get("step")
+                total = batch["progress"].get("total") or batch["progress"].get("total_steps")
+                progress.update(task, completed=done or 0, total=total, status=batch["status"])
+                if batch["status"] in ("done", "failed"):
+                    break
+                time.sleep(0.5)
+        if batch["status"] == "failed":
+            raise DemoError(f"batch {batch_id} ({label}) failed: {batch['error']}")
+        return batch_id
+
+    def dataset(self, key: str, body: dict[str, Any]) -> dict[str, Any]:
+        dataset_id = self._recorded(key, "curator", lambda d: f"/v1/datasets/{d}",
+                                    lambda: self.client.post("curator", "/v1/datasets", json=body)["id"])
+        return self.client.get("curator", f"/v1/datasets/{dataset_id}")
+
+    def wait_job(self, job_id: int, label: str) -> dict[str, Any]:
+        """Follow a trainer job with a live progress bar (epoch, step, loss, ETA)."""
+        with self._progress() as progress:
+            task = progress.add_task(label, total=None, status="queued")
+
+            def show(job: dict[str, Any]) -> None:
+                p = job.get("progress") or {}
+                status = job["status"]
+                if p.get("epoch") is not None:
+                    loss, eta = p.get("loss", float("nan")), p.get("eta_s", 0)
+                    status = f"epoch {p.get('epoch')} loss {loss:.3f} ETA {eta:.0f}s"
+                progress.update(task, completed=p.get("global_step", p.get("step", 0)),
+                                total=p.get("total_steps"), status=status)
+
+            job = self.client.wait_job("trainer", job_id, on_progress=show, poll_s=1.0)
+        if job["status"] != "succeeded":
+            raise DemoError(f"job {job_id} ({label}) {job['status']}: {job.get('error')}")
+        return job
+
+    def wait_resource(self, service: str, path: str, label: str) -> dict[str, Any]:
+        with self._progress() as progress:
+            task = progress.add_task(label, total=None, status="queued")
+            while True:
+                resource = self.client.get(service, path)
+                status = resource.get("status") or resource.get("job", {}).get("status")
+                p = resource.get("progress") or resource.get("job", {}).get("progress") or {}
+                progress.update(task, completed=p.get("done", p.get("step", 0)),
+                                total=p.get("total", p.get("total_steps")), status=status)
+                if status in TERMINAL:
+                    break
+                time.sleep(0.5)
+        if status != "succeeded":
+            raise DemoError(f"{label} {status}: {resource.get('error') or resource.get('job', {}).get('error')}")
+        return resource
+
+    def hyper(self, *, epochs: int, lr: float, freeze: bool) -> dict[str, Any]:
+        return {"epochs": epochs, "batch_size": self.profile.batch_size, "lr": lr, "seed": self.profile.seed,
+                "freeze_backbone": freeze}
+
+    def evaluate(self, key: str, model_id: int, targets: list[dict[str, Any]]) -> int:
+        evaluation_id = self._recorded(
+            key, "evaluator", lambda e: f"/v1/evaluations/{e}",
+            lambda: self.client.post("evaluator", "/v1/evaluations",
+                                     json={"model_id": model_id, "targets": targets})["id"])
+        self.wait_resource("evaluator", f"/v1/evaluations/{evaluation_id}", f"evaluating model {model_id}")
+        return evaluation_id
+
+    def retry_if_failed(self, key: str, service: str, path_of: Callable[[Any], str]) -> int:
+        """Forget a recorded job-like resource that failed, so this run makes it again; return the try number.
+
+        The try number goes into the idempotency key: the same key would hand back the failed one.
+        """
+        tries = int(self.state.values.get(f"{key}_tries", 0))
+        recorded = self.state.values.get(key)
+        if recorded is not None and self._still_there(service, path_of(recorded)):
+            resource = self.client.get(service, path_of(recorded))
+            if resource.get("status") in ("failed", "cancelled"):
+                self.console.print(f"{key}: the previous try {resource['status']}; trying again")
+                self.state.values.pop(key)
+                tries += 1
+                self.state.values[f"{key}_tries"] = tries
+                self.state.save()
+        return tries
+
+    def run_round(self, index: int, scenario: str, body: dict[str, Any]) -> dict[str, Any]:
+        """Start (or find) round `index` and follow its stages until done."""
+        tries = self.retry_if_failed(f"round_{index}", "evaluator", lambda r: f"/v1/rounds/{r}")
+        body = {**body, "idempotency_key": f"{body['idempotency_key']}-try{tries}"}
+        round_id = self._recorded(f"round_{index}", "evaluator", lambda r: f"/v1/rounds/{r}",
+                                  lambda: self.client.post("evaluator", "/v1/rounds", json=body)["id"])
+        with self._progress() as progress:
+            stage_task = progress.add_task(f"round {index} ({scenario})", total=5, status="extract")
+            train_task = progress.add_task("  fine-tune", total=None, status="waiting")
+            order = ["extract", "train", "evaluate", "propose", "accept", "done"]
+            while True:
+                rnd = self.client.get("evaluator", f"/v1/rounds/{round_id}")
+                progress.update(stage_task, completed=order.index(rnd["stage"]), status=rnd["stage"])
+                train = rnd["outputs"].get("train_progress") or {}
+                if train:
+                    progress.update(train_task, completed=train.get("global_step", train.get("step", 0)),
+                                    total=train.get("total_steps"),
+                                    status=f"epoch {train.get('epoch')} loss {train.get('loss', 0):.3f}")
+                if rnd["status"] in TERMINAL:
+                    break
+                time.sleep(1.0)
+        if rnd["status"] != "succeeded":
+            raise DemoError(f"round {index} ({scenario}) {rnd['status']}: {rnd.get('error')}")
+        return rnd
