@@ -1,14 +1,39 @@
-"""The curator's FastAPI app."""
+"""The curator's FastAPI app: scenarios, batch upload, datasets, images (and its jobs)."""
 
 from __future__ import annotations
 
+import logging
+
 from fastapi import FastAPI
 
+from c4l.db.engine import transaction
+from c4l.jobs import submit
 from c4l.settings import CuratorSettings
 from c4l.web.factory import build_service_app
+from curator.api import batches, datasets, images, jobs, scenarios
+from curator.service.scenarios import seed_builtin_scenarios
 from curator.settings import get_settings
+from curator.verify import harden_decoders
+
+log = logging.getLogger(__name__)
+
+
+def _on_start(app: FastAPI) -> None:
+    """Refuse decompression bombs process-wide and make sure the built-in scenarios exist."""
+    runtime = app.state.runtime
+    harden_decoders(runtime.settings.max_image_pixels)
+    with transaction(runtime.sessions) as session:
+        jobs_to_send = seed_builtin_scenarios(session)
+    for job in jobs_to_send:
+        submit(runtime.sessions, runtime.celery, job)
+    if jobs_to_send:
+        log.info("curator: re-scoring the stored pool for %d new built-in scenarios", len(jobs_to_send))
 
 
 def create_app(settings: CuratorSettings | None = None) -> FastAPI:
     """Build the curator app (connections open in lifespan, never at import)."""
-    return build_service_app(settings or get_settings(), title="VLM-C4L curator", routers=[], queue="curate")
+    return build_service_app(
+        settings or get_settings(), title="VLM-C4L curator",
+        routers=[scenarios.router, batches.router, datasets.router, images.router, jobs.router],
+        queue="curate", on_start=_on_start,
+    )

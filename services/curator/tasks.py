@@ -2,8 +2,27 @@
 
 from __future__ import annotations
 
+from typing import Any
+
+from c4l.jobs import JobContext
 from c4l.queue.worker import make_worker_app
+from c4l.runtime import Runtime
 from curator.settings import get_settings
 
-HANDLERS: dict = {}
+
+def run_score_batch(ctx: JobContext, runtime: Runtime) -> dict[str, Any]:
+    """Encode and score one uploaded batch (torch and the VLM load on first use)."""
+    from curator.worker.scoring import score_batch
+
+    return score_batch(ctx, runtime)
+
+
+def run_rescore(ctx: JobContext, runtime: Runtime) -> dict[str, Any]:
+    """Re-score the stored pool for one scenario's prompts."""
+    from curator.worker.scoring import rescore
+
+    return rescore(ctx, runtime)
+
+
+HANDLERS = {"score_batch": run_score_batch, "rescore": run_rescore}
 celery_app = make_worker_app("curate", get_settings, HANDLERS)

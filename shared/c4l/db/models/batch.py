@@ -22,9 +22,14 @@ class Batch(Base):
     n_accepted: Mapped[int] = mapped_column(default=0)
     n_rejected: Mapped[int] = mapped_column(default=0)
     n_new_images: Mapped[int] = mapped_column(default=0)
+    # accepted files that the upload's COCO annotations named
+    n_annotated: Mapped[int] = mapped_column(default=0)
     # COCO categories that came with the annotations, if any
     categories: Mapped[list[Any] | None]
     job_id: Mapped[int | None] = mapped_column(ForeignKey("jobs.id"))
+    # the VLM whose scores this batch's extraction counts and datasets use (set when scoring finishes)
+    vlm_id: Mapped[str | None] = mapped_column(String(200))
+    scored_at: Mapped[datetime | None]
     error: Mapped[str | None] = mapped_column(Text)
     created_at: Mapped[datetime] = mapped_column(default=utcnow)
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 from datetime import datetime
 from typing import Any
 
-from sqlalchemy import String
+from sqlalchemy import ForeignKey, String
 from sqlalchemy.orm import Mapped, mapped_column
 
 from c4l.db.base import Base, utcnow
@@ -22,5 +22,7 @@ class Scenario(Base):
     # AP (0-1) at which the evaluator calls the scenario resolved
     target_ap: Mapped[float | None]
     builtin: Mapped[bool] = mapped_column(default=False)
+    # the latest job that re-scored the stored embeddings against these prompts
+    rescore_job_id: Mapped[int | None] = mapped_column(ForeignKey("jobs.id"))
     created_at: Mapped[datetime] = mapped_column(default=utcnow)
     updated_at: Mapped[datetime] = mapped_column(default=utcnow, onupdate=utcnow)

@@ -1,0 +1,1 @@
+"""Request and response models of the curator's API, kept apart from the ORM models."""

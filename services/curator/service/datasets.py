@@ -1,0 +1,207 @@
+"""Dataset versions: extract a scenario from scored batches (or take them whole), split, read back, export."""
+
+from __future__ import annotations
+
+from collections import Counter
+from typing import Any
+
+from sqlalchemy import func, select
+from sqlalchemy.orm import Session
+
+from c4l.db.models import Batch, BatchImage, Dataset, DatasetItem, Image, ImageScore, Scenario
+from c4l.errors import ConflictError, InvalidInputError, not_found
+from c4l.ml.partition import SPLITS, mean_partition, random_partition, split_statistics
+from curator.schemas.datasets import DatasetCreate, DatasetRead, DatasetSummary, SplitCounts
+from curator.service.rows import insert_all
+from curator.service.scenarios import check_scores_current, get_scenario
+
+
+def default_categories() -> list[dict[str, Any]]:
+    """DriveSynth's categories (vehicle, pedestrian, cyclist), for batches that brought none."""
+    from c4l.ml.synth.spec import CATEGORIES
+
+    return [dict(c) for c in CATEGORIES]
+
+
+def augmentation_policy(raw: dict[str, Any] | None) -> dict[str, Any]:
+    """The ML core's AugmentationPolicy from request fields (defaults for what is missing), as stored JSON."""
+    from c4l.ml.augment import AugmentationPolicy  # torch-backed: imported when a dataset is made
+
+    try:
+        return AugmentationPolicy.from_dict(raw or {}).to_dict()
+    except (TypeError, ValueError) as exc:
+        raise InvalidInputError(f"augmentation: {exc}") from None
+
+
+def _scored_batches(session: Session, batch_ids: list[int]) -> list[Batch]:
+    batches = []
+    for batch_id in dict.fromkeys(batch_ids):
+        batch = session.get(Batch, batch_id)
+        if batch is None:
+            raise not_found("batch", batch_id)
+        batches.append(batch)
+    for batch in batches:
+        if batch.status != "done":
+            raise ConflictError(f"batch {batch.id} is not scored yet (status {batch.status}); "
+                                "wait until it is done")
+    return batches
+
+
+def _categories(batches: list[Batch]) -> list[dict[str, Any]]:
+    merged: dict[int, dict[str, Any]] = {}
+    for batch in batches:
+        for category in batch.categories or []:
+            known = merged.setdefault(category["id"], dict(category))
+            if known.get("name") != category.get("name"):
+                raise ConflictError(f"batch {batch.id} names category {category['id']} {category.get('name')!r}, "
+                                    f"another batch names it {known.get('name')!r}")
+    return [merged[k] for k in sorted(merged)] or default_categories()
+
+
+def _image_ids(session: Session, batch_ids: list[int]) -> list[int]:
+    query = select(BatchImage.image_id).where(BatchImage.batch_id.in_(batch_ids)).distinct()
+    return sorted(session.scalars(query))
+
+
+def _scores(session: Session, *, batch_ids: list[int], scenario_id: int, vlm_id: str) -> dict[int, float]:
+    query = (select(ImageScore.image_id, ImageScore.confidence)
+             .join(BatchImage, BatchImage.image_id == ImageScore.image_id)
+             .where(BatchImage.batch_id.in_(batch_ids), ImageScore.scenario_id == scenario_id,
+                    ImageScore.vlm_id == vlm_id))
+    return {image_id: value for image_id, value in session.execute(query)}
+
+
+def create_dataset(session: Session, *, request: DatasetCreate) -> Dataset:
+    """Write an immutable dataset version and its split membership (the caller's transaction holds it all)."""
+    scenario: Scenario | None = None
+    if request.scenario is not None:
+        scenario = get_scenario(session, ref=request.scenario)
+    batches = _scored_batches(session, request.batch_ids)
+    batch_ids = [b.id for b in batches]
+    vlms = sorted({b.vlm_id for b in batches if b.vlm_id})
+    if len(vlms) > 1:
+        raise ConflictError(f"batches {batch_ids} were scored by different VLMs ({', '.join(vlms)}); "
+                            "make a dataset from batches of one VLM")
+    vlm_id = vlms[0] if vlms else None
+    image_ids = _image_ids(session, batch_ids)
+    augmentation = augmentation_policy(request.augmentation)
+    ratios = list(request.ratios)
+    confidences: list[float] | None = None
+    if scenario is None:
+        if request.partition == "mean":
+            raise InvalidInputError("partition: mean partitioning sorts by a scenario's confidence; name a "
+                                    "scenario or use random for a routine dataset")
+        partition, threshold, kind = "random", None, "routine"
+        members = image_ids
+        if not members:
+            raise InvalidInputError(f"batch_ids: batches {batch_ids} hold no images")
+    else:
+        check_scores_current(session, scenario=scenario)
+        partition = request.partition or "mean"
+        threshold = scenario.threshold if request.threshold is None else request.threshold
+        kind = "extracted"
+        scores = _scores(session, batch_ids=batch_ids, scenario_id=scenario.id, vlm_id=vlm_id or "")
+        missing = [i for i in image_ids if i not in scores]
+        if missing:
+            raise ConflictError(f"{len(missing)} images of batches {batch_ids} have no {scenario.name} score "
+                                f"under {vlm_id} (first: image {missing[0]}); re-score with PATCH "
+                                f"/v1/scenarios/{scenario.name}")
+        members = [i for i in image_ids if scores[i] >= threshold]
+        if not members:
+            raise InvalidInputError(f"threshold: no image of batches {batch_ids} reaches {threshold} for "
+                                    f"{scenario.name}; lower the threshold")
+        confidences = [scores[i] for i in members]
+    try:
+        if partition == "mean":
+            splits = mean_partition(confidences or [], ratios=ratios, seed=request.seed)
+        else:
+            splits = random_partition(len(members), ratios=ratios, seed=request.seed)
+    except ValueError as exc:
+        raise InvalidInputError(f"ratios: {exc}") from None
+    dataset = Dataset(name=request.name, kind=kind, scenario_id=scenario.id if scenario else None,
+                      threshold=threshold, vlm_id=vlm_id, partition=partition, ratios=ratios, seed=request.seed,
+                      batch_ids=batch_ids, augmentation=augmentation, categories=_categories(batches))
+    session.add(dataset)
+    session.flush()
+    insert_all(session, DatasetItem, [
+        {"dataset_id": dataset.id, "image_id": image_id, "split": split,
+         "confidence": confidences[i] if confidences is not None else None}
+        for i, (image_id, split) in enumerate(zip(members, splits, strict=True))
+    ])
+    return dataset
+
+
+def get_dataset(session: Session, *, dataset_id: int) -> Dataset:
+    """The dataset, or 404 naming it."""
+    dataset = session.get(Dataset, dataset_id)
+    if dataset is None:
+        raise not_found("dataset", dataset_id)
+    return dataset
+
+
+def _summary_fields(session: Session, dataset: Dataset, counts: Counter[str]) -> dict[str, Any]:
+    scenario = session.get(Scenario, dataset.scenario_id) if dataset.scenario_id is not None else None
+    return {
+        "id": dataset.id, "name": dataset.name, "kind": dataset.kind, "scenario_id": dataset.scenario_id,
+        "scenario": scenario.name if scenario else None, "threshold": dataset.threshold, "vlm_id": dataset.vlm_id,
+        "partition": dataset.partition, "ratios": dataset.ratios, "seed": dataset.seed,
+        "batch_ids": dataset.batch_ids, "created_at": dataset.created_at,
+        "counts": SplitCounts(**{s: counts.get(s, 0) for s in SPLITS}, total=sum(counts.values())),
+    }
+
+
+def list_datasets(session: Session, *, limit: int) -> list[DatasetSummary]:
+    """Dataset versions, newest first, with split counts."""
+    datasets = list(session.scalars(select(Dataset).order_by(Dataset.id.desc()).limit(limit)))
+    counts: dict[int, Counter[str]] = {d.id: Counter() for d in datasets}
+    if datasets:
+        query = (select(DatasetItem.dataset_id, DatasetItem.split, func.count())
+                 .where(DatasetItem.dataset_id.in_(list(counts))).group_by(DatasetItem.dataset_id, DatasetItem.split))
+        for dataset_id, split, n in session.execute(query):
+            counts[dataset_id][split] = n
+    return [DatasetSummary(**_summary_fields(session, d, counts[d.id])) for d in datasets]
+
+
+def dataset_detail(session: Session, *, dataset_id: int) -> DatasetRead:
+    """Split counts, per-split confidence mean and quartiles, KS statistics between splits, the policy."""
+    dataset = get_dataset(session, dataset_id=dataset_id)
+    items = session.execute(select(DatasetItem.split, DatasetItem.confidence)
+                            .where(DatasetItem.dataset_id == dataset.id)).all()
+    counts = Counter(split for split, _ in items)
+    statistics = None
+    if items and all(c is not None for _, c in items):
+        statistics = split_statistics([c for _, c in items], [s for s, _ in items])
+    return DatasetRead(**_summary_fields(session, dataset, counts), augmentation=dataset.augmentation,
+                       categories=dataset.categories, statistics=statistics)
+
+
+def dataset_coco(session: Session, *, dataset_id: int, split: str | None) -> dict[str, Any]:
+    """COCO JSON of a dataset (one split or all): image ids are image row ids, annotation ids are new."""
+    if split is not None and split not in SPLITS:
+        raise InvalidInputError(f"split: must be one of {', '.join(SPLITS)}, got {split!r}")
+    dataset = get_dataset(session, dataset_id=dataset_id)
+    query = (select(Image, DatasetItem.split, DatasetItem.confidence)
+             .join(DatasetItem, DatasetItem.image_id == Image.id)
+             .where(DatasetItem.dataset_id == dataset.id).order_by(Image.id))
+    if split is not None:
+        query = query.where(DatasetItem.split == split)
+    rows = session.execute(query).all()
+    names = Counter(image.source for image, _, _ in rows)
+    images, annotations = [], []
+    for image, image_split, confidence in rows:
+        # two different images may share a name (two uploads of frame 000001.png): keep names unique
+        file_name = image.source if names[image.source] == 1 else f"{image.id}_{image.source}"
+        images.append({"id": image.id, "file_name": file_name, "width": image.width, "height": image.height,
+                       "c4l_sha256": image.sha256, "c4l_split": image_split, "c4l_confidence": confidence})
+        for note in image.annotations or []:
+            x, y, w, h = note["bbox"]
+            annotations.append({**note, "id": len(annotations) + 1, "image_id": image.id,
+                                "category_id": note["category_id"], "bbox": [x, y, w, h],
+                                "area": note.get("area", w * h), "iscrowd": note.get("iscrowd", 0)})
+    return {
+        "info": {"description": f"VLM-C4L dataset {dataset.id} ({split or 'all splits'})",
+                 "dataset_id": dataset.id, "split": split, "kind": dataset.kind, "vlm_id": dataset.vlm_id},
+        "images": images,
+        "annotations": annotations,
+        "categories": dataset.categories,
+    }

@@ -1,0 +1,98 @@
+"""Bulk row helpers that work the same on SQLite and Postgres."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator, Sequence
+from typing import Any, TypeVar
+
+from sqlalchemy import insert
+from sqlalchemy.dialects import postgresql, sqlite
+from sqlalchemy.orm import Session
+
+T = TypeVar("T")
+# well below SQLite's 32,766 bound parameters per statement
+CHUNK = 500
+
+
+def chunks(items: Sequence[T], size: int = CHUNK) -> Iterator[Sequence[T]]:
+    """Consecutive slices of at most `size` items."""
+    for start in range(0, len(items), size):
+        yield items[start : start + size]
+
+
+def _dialect_insert(session: Session, model: type) -> Any:
+    # on the Table, not the mapped class: Core executemany skips the ORM's per-row bulk bookkeeping
+    table = model.__table__  # type: ignore[attr-defined]
+    name = session.get_bind().dialect.name
+    if name == "postgresql":
+        return postgresql.insert(table)
+    if name == "sqlite":
+        return sqlite.insert(table)
+    raise NotImplementedError(f"no upsert for database dialect {name!r}")
+
+
+def insert_missing(session: Session, model: type, rows: Sequence[dict[str, Any]], *, key: str) -> set[Any]:
+    """Insert rows whose unique `key` is not stored yet (concurrent inserts are safe); return the new keys."""
+    new: set[Any] = set()
+    column = model.__table__.c[key]  # type: ignore[attr-defined]
+    for part in chunks(rows):
+        stmt = _dialect_insert(session, model).on_conflict_do_nothing(index_elements=[column]).returning(column)
+        new.update(session.connection().execute(stmt, list(part)).scalars().all())
+    return new
+
+
+def upsert(session: Session, model: type, rows: Sequence[dict[str, Any]], *, keys: Sequence[str],
+           update: Sequence[str]) -> None:
+    """Insert rows, or on a unique-key clash overwrite the `update` columns."""
+    columns = model.__table__.c  # type: ignore[attr-defined]
+    stmt = _dialect_insert(session, model)
+    stmt = stmt.on_conflict_do_update(index_elements=[columns[k] for k in keys],
+                                      set_={c: getattr(stmt.excluded, c) for c in update})
+    for part in chunks(rows, 5000):
+        session.connection().execute(stmt, list(part))
+
+
+def insert_all(session: Session, model: type, rows: Sequence[dict[str, Any]]) -> None:
+    """Plain bulk insert of many rows."""
+    for part in chunks(rows, 5000):
+        session.connection().execute(insert(model.__table__), list(part))  # type: ignore[attr-defined]
+
+
+def insert_ignore(session: Session, model: type, rows: Sequence[dict[str, Any]], *, keys: Sequence[str]) -> None:
+    """Insert rows, skipping those whose unique `keys` are already stored (a rerun of a job writes nothing twice)."""
+    columns = model.__table__.c  # type: ignore[attr-defined]
+    stmt = _dialect_insert(session, model).on_conflict_do_nothing(index_elements=[columns[k] for k in keys])
+    for part in chunks(rows, 5000):
+        session.connection().execute(stmt, list(part))
+
+
+def _mark(session: Session) -> str:
+    return "?" if session.get_bind().dialect.paramstyle == "qmark" else "%s"
+
+
+def select_values(session: Session, sql: str, params: tuple[Any, ...]) -> list[tuple[Any, ...]]:
+    """Rows of a plain SELECT through the driver (`?` marks become the driver's), skipping result processing."""
+    return [tuple(row) for row in session.connection().exec_driver_sql(sql.replace("?", _mark(session)), params)]
+
+
+def upsert_values(session: Session, model: type, columns: Sequence[str], values: Sequence[tuple[Any, ...]], *,
+                  keys: Sequence[str], update: Sequence[str]) -> None:
+    """`upsert` for plain values straight through the driver's executemany (about 4x faster on 100k rows).
+
+    Values must already be in the driver's form: use `bind_value` for types SQLAlchemy converts (datetimes).
+    """
+    table = model.__table__  # type: ignore[attr-defined]
+    connection = session.connection()
+    mark = _mark(session)
+    sql = (f"INSERT INTO {table.name} ({', '.join(columns)}) VALUES ({', '.join([mark] * len(columns))}) "
+           f"ON CONFLICT ({', '.join(keys)}) DO UPDATE SET {', '.join(f'{c} = excluded.{c}' for c in update)}")
+    for part in chunks(values, 5000):
+        connection.exec_driver_sql(sql, list(part))
+
+
+def bind_value(session: Session, model: type, column: str, value: Any) -> Any:
+    """`value` as SQLAlchemy would hand it to this database's driver for `column`."""
+    dialect = session.get_bind().dialect
+    column_type = model.__table__.c[column].type  # type: ignore[attr-defined]
+    processor = column_type.dialect_impl(dialect).bind_processor(dialect)
+    return processor(value) if processor else value

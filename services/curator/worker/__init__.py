@@ -1,0 +1,1 @@
+"""The `curate` worker's jobs: encode and score batches, re-score the stored pool."""

@@ -1,0 +1,218 @@
+"""`score_batch` and `rescore`: encode each image once per VLM (float16), score scenarios by one product."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from concurrent.futures import ThreadPoolExecutor
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+from sqlalchemy import func, select, update
+from sqlalchemy.orm import Session
+
+from c4l.blobs import BlobStore
+from c4l.db.base import utcnow
+from c4l.db.engine import transaction
+from c4l.db.models import Batch, BatchImage, Image, ImageEmbedding, ImageScore, Scenario
+from c4l.jobs import JobCancelled, JobContext
+from c4l.ml.vlm.confidence import ScenarioEmbeddings, confidence, prompt_ensemble
+from c4l.runtime import Runtime
+from curator.service.rows import bind_value, chunks, insert_ignore, select_values, upsert_values
+from curator.service.scenarios import scenario_prompts
+from curator.verify import harden_decoders
+from curator.worker.vlm import get_scorer
+
+if TYPE_CHECKING:
+    import torch
+
+    from c4l.ml.vlm.scorer import VlmScorer
+
+# stored embeddings read per step when re-scoring the pool: 20k x 512 float16 is 20 MB
+POOL_PAGE = 20_000
+
+_POOL_PAGE_SQL = ("SELECT image_id, dim, vector FROM image_embeddings WHERE vlm_id = ? AND image_id > ? "
+                  "ORDER BY image_id LIMIT ?")
+
+# text embedding per (VLM, prompt): scenarios share neutral prompts, so a new or edited scenario mostly
+# encodes only its own new prompts (the text tower of ViT-B-32 costs ~0.5 s a prompt on 2 loaded cores)
+_prompt_vectors: dict[tuple[str, str], np.ndarray] = {}
+_MAX_CACHED_PROMPTS = 10_000
+
+
+def _prompt_rows(scorer: VlmScorer, prompts: Sequence[str]) -> np.ndarray:
+    """One L2-normalised text embedding per prompt (k, d), encoding only prompts not seen before."""
+    missing = [p for p in dict.fromkeys(prompts) if (scorer.vlm_id, p) not in _prompt_vectors]
+    if missing:
+        if len(_prompt_vectors) + len(missing) > _MAX_CACHED_PROMPTS:
+            _prompt_vectors.clear()
+        for prompt, vector in zip(missing, scorer.encode_texts(missing), strict=True):
+            _prompt_vectors[(scorer.vlm_id, prompt)] = vector
+    return np.stack([_prompt_vectors[(scorer.vlm_id, p)] for p in prompts])
+
+
+def _text_embeddings(scorer: VlmScorer, scenario: Scenario) -> ScenarioEmbeddings:
+    """t_s (ensemble of the positive prompts) and one t_n per neutral prompt, as VlmScorer.scenario_embeddings."""
+    prompts = scenario_prompts(scenario)
+    _prompt_rows(scorer, prompts.positive + prompts.neutral)  # one text-tower call for everything new
+    return ScenarioEmbeddings(positive=prompt_ensemble(_prompt_rows(scorer, prompts.positive)),
+                              neutrals=_prompt_rows(scorer, prompts.neutral))
+
+
+def _set_batch(runtime: Runtime, batch_id: int, **values: Any) -> None:
+    with transaction(runtime.sessions) as session:
+        session.execute(update(Batch).where(Batch.id == batch_id).values(**values))
+
+
+def score_batch(ctx: JobContext, runtime: Runtime) -> dict[str, Any]:
+    """Encode the batch's images not yet embedded by this VLM, then score them for every scenario."""
+    batch_id = int(ctx.params["batch_id"])
+    _set_batch(runtime, batch_id, status="scoring", error=None)
+    try:
+        result = _score_batch(ctx, runtime, batch_id)
+    except JobCancelled:
+        _set_batch(runtime, batch_id, status="failed", error="scoring was cancelled")
+        raise
+    except Exception as exc:
+        _set_batch(runtime, batch_id, status="failed", error=f"{type(exc).__name__}: {exc}"[:2000])
+        raise
+    _set_batch(runtime, batch_id, status="done", vlm_id=result["vlm_id"], scored_at=utcnow(), error=None)
+    return result
+
+
+def _score_batch(ctx: JobContext, runtime: Runtime, batch_id: int) -> dict[str, Any]:
+    harden_decoders(runtime.settings.max_image_pixels)
+    scorer = get_scorer(runtime.settings)
+    vlm_id = scorer.vlm_id
+    with runtime.sessions() as session:
+        if session.get(Batch, batch_id) is None:
+            raise ValueError(f"batch {batch_id} not found")
+        images = session.execute(
+            select(Image.id, Image.sha256).join(BatchImage, BatchImage.image_id == Image.id)
+            .where(BatchImage.batch_id == batch_id).order_by(Image.id)).all()
+        embedded = _embedded(session, [i for i, _ in images], vlm_id)
+    todo = [(i, sha) for i, sha in images if i not in embedded]
+    ctx.progress(stage="encoding", vlm_id=vlm_id, images=len(images), reused=len(images) - len(todo), step=0,
+                 total_steps=len(todo))
+    encode_images(ctx, runtime, scorer, todo)
+    ctx.progress(stage="scoring")
+    ids = [i for i, _ in images]
+    n_scores = score_pool(ctx, runtime, scorer, image_ids=ids)
+    ctx.progress(stage="done", step=len(todo), total_steps=len(todo))
+    return {"batch_id": batch_id, "vlm_id": vlm_id, "images": len(ids), "encoded": len(todo),
+            "reused_embeddings": len(ids) - len(todo), "scores": n_scores}
+
+
+def _embedded(session: Session, image_ids: Sequence[int], vlm_id: str) -> set[int]:
+    done: set[int] = set()
+    for part in chunks(image_ids):
+        done.update(session.scalars(select(ImageEmbedding.image_id).where(
+            ImageEmbedding.vlm_id == vlm_id, ImageEmbedding.image_id.in_(part))))
+    return done
+
+
+def _pixels(scorer: VlmScorer, blobs: BlobStore, shas: Sequence[str]) -> torch.Tensor:
+    """Decode stored images and apply the VLM's eval transform (runs in a prefetch thread)."""
+    from PIL import Image as PILImage
+
+    frames = []
+    for sha in shas:
+        with PILImage.open(blobs.local_path(sha)) as frame:
+            frames.append(frame.convert("RGB"))
+    return scorer.preprocess_images(frames)
+
+
+def encode_images(ctx: JobContext, runtime: Runtime, scorer: VlmScorer, todo: Sequence[tuple[int, str]]) -> None:
+    """Encode in batches of settings.scoring_batch_size, decoding the next batch while this one encodes."""
+    size = max(1, runtime.settings.scoring_batch_size)
+    groups = list(chunks(todo, size))
+    if not groups:
+        return
+    done = 0
+    with ThreadPoolExecutor(max_workers=1, thread_name_prefix="c4l-decode") as pool:
+        pending = pool.submit(_pixels, scorer, runtime.blobs, [sha for _, sha in groups[0]])
+        for index, group in enumerate(groups):
+            pixels = pending.result()
+            if index + 1 < len(groups):
+                pending = pool.submit(_pixels, scorer, runtime.blobs, [sha for _, sha in groups[index + 1]])
+            vectors = scorer.encode_pixels(pixels)  # L2-normalised float16, under inference_mode
+            rows = [{"image_id": image_id, "vlm_id": scorer.vlm_id, "dim": int(vectors.shape[1]),
+                     "vector": vectors[k].tobytes()} for k, (image_id, _) in enumerate(group)]
+            with transaction(runtime.sessions) as session:
+                insert_ignore(session, ImageEmbedding, rows, keys=("image_id", "vlm_id"))
+            done += len(group)
+            ctx.progress(step=done, total_steps=len(todo))
+            ctx.check_cancelled()
+
+
+def _stack(rows: Sequence[Any]) -> tuple[list[int], np.ndarray]:
+    """(image ids, (n, d) float16 matrix) from (image_id, dim, vector bytes) rows."""
+    if not rows:
+        return [], np.zeros((0, 0), dtype=np.float16)
+    ids = [row[0] for row in rows]
+    matrix = np.frombuffer(b"".join(bytes(row[2]) for row in rows), dtype=np.float16)
+    return ids, matrix.reshape(len(ids), rows[0][1])
+
+
+def _load_embeddings(session: Session, image_ids: Sequence[int], vlm_id: str) -> tuple[list[int], np.ndarray]:
+    rows: list[Any] = []
+    for part in chunks(image_ids):
+        rows += session.execute(
+            select(ImageEmbedding.image_id, ImageEmbedding.dim, ImageEmbedding.vector)
+            .where(ImageEmbedding.vlm_id == vlm_id, ImageEmbedding.image_id.in_(part))).all()
+    return _stack(rows)
+
+
+def _store_scores(session: Session, ids: Sequence[int], scores: np.ndarray, scenario_id: int, vlm_id: str) -> None:
+    # straight to the driver: re-scoring rewrites one row per stored embedding (100k+ rows)
+    now = bind_value(session, ImageScore, "created_at", utcnow())
+    values = [(image_id, scenario_id, vlm_id, c, now) for image_id, c in zip(ids, scores.tolist(), strict=True)]
+    upsert_values(session, ImageScore, ("image_id", "scenario_id", "vlm_id", "confidence", "created_at"), values,
+                  keys=("image_id", "scenario_id", "vlm_id"), update=("confidence", "created_at"))
+
+
+def score_pool(ctx: JobContext, runtime: Runtime, scorer: VlmScorer, *, image_ids: Sequence[int],
+               scenario_ids: Sequence[int] | None = None) -> int:
+    """C_s for stored embeddings of `image_ids` and each scenario (all when None): one product per scenario."""
+    with runtime.sessions() as session:
+        query = select(Scenario).order_by(Scenario.id)
+        if scenario_ids is not None:
+            query = query.where(Scenario.id.in_(scenario_ids))
+        scenarios = list(session.scalars(query))
+        ids, matrix = _load_embeddings(session, image_ids, scorer.vlm_id)
+    if not ids:
+        return 0
+    texts = [(s.id, _text_embeddings(scorer, s)) for s in scenarios]
+    with transaction(runtime.sessions) as session:
+        for scenario_id, text in texts:
+            scores = confidence(matrix, text.positive, text.neutrals, scorer.logit_scale)
+            _store_scores(session, ids, scores, scenario_id, scorer.vlm_id)
+    return len(ids) * len(texts)
+
+
+def rescore(ctx: JobContext, runtime: Runtime) -> dict[str, Any]:
+    """Re-score every embedding this VLM stored against one scenario's prompts, with no image re-encoded."""
+    scenario_id = int(ctx.params["scenario_id"])
+    scorer = get_scorer(runtime.settings)
+    with runtime.sessions() as session:
+        scenario = session.get(Scenario, scenario_id)
+        if scenario is None:
+            raise ValueError(f"scenario {scenario_id} not found")
+        name = scenario.name
+        text = _text_embeddings(scorer, scenario)
+        total = session.scalar(select(func.count()).select_from(ImageEmbedding)
+                               .where(ImageEmbedding.vlm_id == scorer.vlm_id)) or 0
+    ctx.progress(stage="rescoring", scenario=name, vlm_id=scorer.vlm_id, step=0, total_steps=total)
+    done, last_id = 0, -1
+    while True:
+        with runtime.sessions() as session:
+            page = select_values(session, _POOL_PAGE_SQL, (scorer.vlm_id, last_id, POOL_PAGE))
+        if not page:
+            break
+        ids, matrix = _stack(page)
+        scores = confidence(matrix, text.positive, text.neutrals, scorer.logit_scale)
+        with transaction(runtime.sessions) as session:
+            _store_scores(session, ids, scores, scenario_id, scorer.vlm_id)
+        done, last_id = done + len(ids), ids[-1]
+        ctx.progress(step=done, total_steps=total)
+        ctx.check_cancelled()
+    return {"scenario": name, "scenario_id": scenario_id, "vlm_id": scorer.vlm_id, "images": done}

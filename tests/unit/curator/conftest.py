@@ -1,0 +1,26 @@
+"""A curator runtime on a fresh SQLite database and blob dir, with the tiny random-init test VLM."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+from c4l.db.engine import transaction
+from c4l.runtime import Runtime
+from c4l.settings import CuratorSettings
+from curator.service.scenarios import seed_builtin_scenarios
+
+TEST_VLM = "openclip:c4l-demo-vit-v1:none"
+
+
+@pytest.fixture
+def runtime(tmp_path: Path) -> Iterator[Runtime]:
+    settings = CuratorSettings(data_dir=tmp_path / "var", vlm=TEST_VLM, scoring_batch_size=4, _env_file=None)
+    runtime = Runtime(settings)
+    runtime.migrate()
+    with transaction(runtime.sessions) as session:
+        seed_builtin_scenarios(session)
+    yield runtime
+    runtime.close()

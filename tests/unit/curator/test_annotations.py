@@ -1,0 +1,92 @@
+"""COCO annotation validation: names, ids, categories and boxes; the error names the first bad entry."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from c4l.errors import InvalidInputError
+from curator.annotations import parse_annotations
+
+pytestmark = pytest.mark.unit
+
+ACCEPTED = {"images/a.png": (160, 96), "b.png": (160, 96)}
+CATEGORIES = [{"id": 1, "name": "vehicle"}, {"id": 2, "name": "pedestrian"}]
+
+
+def _coco(images=None, annotations=None, categories=CATEGORIES) -> bytes:  # type: ignore[no-untyped-def]
+    images = images if images is not None else [{"id": 1, "file_name": "a.png"}, {"id": 2, "file_name": "b.png"}]
+    annotations = annotations if annotations is not None else [
+        {"id": 7, "image_id": 1, "category_id": 1, "bbox": [0, 0, 160, 96], "iscrowd": 0, "occlusion": 2},
+        {"id": 8, "image_id": 1, "category_id": 2, "bbox": [10.5, 5, 20, 30]},
+    ]
+    return json.dumps({"images": images, "annotations": annotations, "categories": categories}).encode()
+
+
+def _parse(raw: bytes, rejected=(), ambiguous=()):  # type: ignore[no-untyped-def]
+    return parse_annotations(raw, accepted=ACCEPTED, rejected=rejected, ambiguous=ambiguous)
+
+
+def test_valid_annotations_map_to_upload_names_and_keep_extra_fields() -> None:
+    parsed = _parse(_coco())
+    assert set(parsed.by_file) == {"images/a.png", "b.png"}
+    assert parsed.by_file["b.png"] == []  # listed with no objects: annotated, empty
+    first = parsed.by_file["images/a.png"][0]
+    assert first == {"category_id": 1, "bbox": [0, 0, 160, 96], "iscrowd": 0, "occlusion": 2}
+    assert parsed.categories == CATEGORIES
+
+
+def test_invalid_json_is_422() -> None:
+    with pytest.raises(InvalidInputError, match="annotations: not valid JSON"):
+        _parse(b"{not json")
+
+
+def test_unknown_file_name_names_the_entry() -> None:
+    images = [{"id": 1, "file_name": "a.png"}, {"id": 2, "file_name": "nowhere.png"}]
+    with pytest.raises(InvalidInputError, match=r"images\[1\]: file_name 'nowhere.png' matches no file"):
+        _parse(_coco(images=images, annotations=[]))
+
+
+def test_box_outside_the_image_names_the_entry() -> None:
+    annotations = [{"image_id": 1, "category_id": 1, "bbox": [0, 0, 10, 10]},
+                   {"image_id": 2, "category_id": 1, "bbox": [150, 10, 20, 10]}]
+    with pytest.raises(InvalidInputError, match=r"annotations\[1\]: bbox .* outside the 160x96 image 'b.png'"):
+        _parse(_coco(annotations=annotations))
+
+
+@pytest.mark.parametrize(("annotation", "phrase"), [
+    ({"image_id": 9, "category_id": 1, "bbox": [0, 0, 1, 1]}, "image_id 9 is not in images"),
+    ({"image_id": 1, "category_id": 5, "bbox": [0, 0, 1, 1]}, "category_id 5 is not in categories"),
+    ({"image_id": 1, "category_id": 1, "bbox": [0, 0, 0, 1]}, "no area"),
+    ({"image_id": 1, "category_id": 1, "bbox": [0, 0, 1]}, "bbox must be"),
+    ({"image_id": 1, "category_id": 1, "bbox": [-5, 0, 1, 1]}, "outside"),
+    ({"image_id": 1, "category_id": 1, "bbox": [0, 0, 1, 1], "iscrowd": 3}, "iscrowd"),
+])
+def test_bad_annotation_entries(annotation: dict, phrase: str) -> None:
+    with pytest.raises(InvalidInputError, match=r"annotations\[0\]: .*" + phrase):
+        _parse(_coco(annotations=[annotation]))
+
+
+def test_entries_for_rejected_files_are_dropped_not_fatal() -> None:
+    images = [{"id": 1, "file_name": "a.png"}, {"id": 3, "file_name": "truncated.png"}]
+    annotations = [{"image_id": 3, "category_id": 1, "bbox": [0, 0, 9999, 9999]}]
+    parsed = _parse(_coco(images=images, annotations=annotations), rejected=["truncated.png"])
+    assert set(parsed.by_file) == {"images/a.png"}
+
+
+def test_duplicates_and_ambiguity_are_refused() -> None:
+    twice = [{"id": 1, "file_name": "a.png"}, {"id": 1, "file_name": "b.png"}]
+    with pytest.raises(InvalidInputError, match=r"images\[1\]: duplicate image id 1"):
+        _parse(_coco(images=twice, annotations=[]))
+    same_file = [{"id": 1, "file_name": "a.png"}, {"id": 2, "file_name": "images/a.png"}]
+    with pytest.raises(InvalidInputError, match=r"images\[1\]: .* same file as images\[0\]"):
+        _parse(_coco(images=same_file, annotations=[]))
+    with pytest.raises(InvalidInputError, match="ambiguous"):
+        _parse(_coco(annotations=[]), ambiguous=["b.png"])
+
+
+def test_declared_size_must_match_the_file() -> None:
+    images = [{"id": 1, "file_name": "a.png", "width": 640, "height": 480}]
+    with pytest.raises(InvalidInputError, match=r"images\[0\]: declares 640x480 but 'images/a.png' is 160x96"):
+        _parse(_coco(images=images, annotations=[]))

@@ -1,0 +1,45 @@
+"""The `c4l upload` client: which files it sends, streamed with a known length, with the API key."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import httpx
+import pytest
+
+from c4l.cli.curator_client import CuratorClient, _ProgressFile, upload_files
+
+pytestmark = pytest.mark.unit
+
+
+def test_upload_files_takes_images_and_archives_by_relative_name(tmp_path: Path) -> None:
+    for name in ["images/a.png", "images/b.JPG", "c.webp", "d.tar.gz", "e.zip", "notes.txt", "annotations.json"]:
+        (tmp_path / name).parent.mkdir(parents=True, exist_ok=True)
+        (tmp_path / name).write_bytes(b"x")
+    assert [n for n, _ in upload_files(tmp_path)] == ["c.webp", "d.tar.gz", "e.zip", "images/a.png", "images/b.JPG"]
+    assert upload_files(tmp_path / "c.webp") == [("c.webp", tmp_path / "c.webp")]
+
+
+def test_multipart_body_streams_with_content_length_and_progress(tmp_path: Path, monkeypatch) -> None:  # noqa: ANN001
+    monkeypatch.setenv("C4L_API_KEYS", "first-key,second-key")
+    sizes = {"a.png": 70_000, "b.png": 5}
+    for name, size in sizes.items():
+        (tmp_path / name).write_bytes(b"\1" * size)
+    seen: dict = {}
+
+    def handler(request: httpx.Request) -> httpx.Response:
+        seen["length"] = int(request.headers["content-length"])
+        seen["key"] = request.headers.get("x-api-key")
+        seen["body"] = request.read()
+        return httpx.Response(202, json={"ok": True})
+
+    advanced: list[int] = []
+    with CuratorClient("http://curator.test") as client:
+        client.http = httpx.Client(base_url=client.base, headers=client.http.headers,
+                                   transport=httpx.MockTransport(handler))
+        files = [("files", (n, _ProgressFile(tmp_path / n, advanced.append), "image/png")) for n in sizes]
+        assert client.post("/v1/batches", files=files) == {"ok": True}
+    assert seen["key"] == "first-key"
+    assert seen["length"] == len(seen["body"]) and seen["length"] > sum(sizes.values())
+    assert sum(advanced) == sum(sizes.values())
+    assert b'filename="a.png"' in seen["body"]
