@@ -28,7 +28,8 @@ def test_results_and_report_are_written(toy_run) -> None:
     assert (run_dir / "results.json").exists() and (run_dir / "report.html").exists()
     report = (run_dir / "report.html").read_text()
     assert "<img src='data:image/png;base64," in report and "Main table" in report
-    assert "Forgetting matrix" in result.stdout and "routine AP" in result.stdout
+    assert "Forgetting matrix" in result.stdout
+    assert "scenario test splits" in result.stdout and "fixed external test sets" in result.stdout
 
 
 def test_every_reported_number_is_an_evaluation_row(toy_run) -> None:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import sys
 import time
 from pathlib import Path
 
@@ -44,7 +45,8 @@ def demo(
         lock, stale = acquire(data_dir, "stack")
     except DataDirLocked as exc:
         fail(str(exc))
-    console = Console(stderr=False)
+    # wide enough for the Table-2 layout when the output is a file or a pipe (rich defaults to 80 there)
+    console = Console(width=None if sys.stdout.isatty() else 180)
     if stale:
         console.print(f"note: a previous run (pid {stale}) was killed; reusing what it finished")
     started = time.monotonic()

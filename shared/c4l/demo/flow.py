@@ -118,6 +118,8 @@ def run_demo(stack: Stack, profile: DemoProfile, data_dir: Path, console: Consol
             "test_sets": [routine_test, *scenario_tests.values(), *externals.values()],
             "idempotency_key": f"demo-{profile.name}-{routine['id']}-{pool_batch}-round-{index}",
         }
+        if profile.threshold is not None:
+            body["threshold"] = profile.threshold
         rnd = runner._timed(f"round_{index}", lambda b=body, i=index, s=scenario: runner.run_round(i, s, b))
         outputs = rnd["outputs"]
         scenario_tests[scenario] = {"dataset_id": outputs["dataset_id"], "split": "test",

@@ -15,13 +15,16 @@ CORNER_METRICS = ("ap", "ap50", "ap75", "ar1", "ar10", "ar100")
 ROUTINE_METRICS = ("ap", "ar100")
 
 
-def table_rows(results: dict[str, Any]) -> tuple[list[str], list[list[str]]]:
+SHORT = {"light_pollution": "light poll.", "routine": "routine"}
+
+
+def table_rows(results: dict[str, Any], table: str = "table") -> tuple[list[str], list[list[str]]]:
     """Header and rows in the shape of the paper's Table 2 (values ×100, as the paper prints them)."""
-    header = ["model", "routine AP", "routine AR100"]
+    header = ["model", "routine\nAP", "routine\nAR100"]
     for scenario in results["scenarios"]:
-        header += [f"{scenario} {m.upper()}" for m in CORNER_METRICS]
+        header += [f"{SHORT.get(scenario, scenario)}\n{m.upper()}" for m in CORNER_METRICS]
     rows = []
-    for row in results["table"]:
+    for row in results[table]:
         cells = [row["label"]]
         for metric in ROUTINE_METRICS:
             cells.append(_pct(row["routine"].get(metric)))
@@ -42,13 +45,14 @@ def print_tables(results: dict[str, Any], console) -> None:  # type: ignore[no-u
     """Print the main table and the forgetting matrix with rich."""
     from rich.table import Table
 
-    header, rows = table_rows(results)
-    table = Table(title=f"VLM-C4L on DriveSynth ({results['profile']['name']}), test splits, ×100")
-    for name in header:
-        table.add_column(name, justify="right" if name != "model" else "left")
-    for row in rows:
-        table.add_row(*row)
-    console.print(table)
+    for key, where in (("table", "scenario test splits"), ("external_table", "fixed external test sets")):
+        header, rows = table_rows(results, key)
+        table = Table(title=f"VLM-C4L on DriveSynth ({results['profile']['name']}), {where}, ×100")
+        for name in header:
+            table.add_column(name, justify="right" if name != "model" else "left")
+        for row in rows:
+            table.add_row(*row)
+        console.print(table)
     matrix = results.get("forgetting_matrix")
     if matrix:
         forgetting = Table(title="Forgetting matrix: AP ×100 (rows: model after round, columns: test set)")
@@ -80,7 +84,7 @@ def _ap_per_round(results: dict[str, Any]):  # type: ignore[no-untyped-def]
         fig, ax = plt.subplots(figsize=(7, 3.5))
         for j, column in enumerate(matrix["columns"]):
             ys = [row[j] if row[j] is not None else np.nan for row in matrix["values"]]
-            ax.plot(range(len(ys)), [100 * y for y in ys], marker="o", label=column["label"])
+            ax.plot(range(len(ys)), [100 * y for y in ys], marker="o", label=column["label"] or column["target"])
         ax.set_xticks(range(len(matrix["rows"])), matrix["rows"])
         ax.set_ylabel("AP ×100")
         ax.set_title("AP per test set after each round")
@@ -99,7 +103,8 @@ def _histograms(title: str, series: dict[str, list[float]], vline: float | None 
         if vline is not None:
             ax.axvline(vline, color="k", linestyle="--", label=f"τ = {vline}")
         ax.set_title(title)
-        ax.legend(fontsize=7)
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(fontsize=7)
         return fig
 
     return draw
@@ -122,6 +127,7 @@ def write_report(out_dir: Path, results: dict[str, Any], examples: list[dict[str
                             _figure_png(_histograms("σ (augmentation disagreement)", {"σ": rnd["sigmas"]},
                                                     vline=rnd.get("tau")))))
     header, rows = table_rows(results)
+    header = [h.replace("\n", " ") for h in header]
     parts = ["<!doctype html><meta charset='utf-8'><title>VLM-C4L demo report</title>",
              "<style>body{font-family:sans-serif;margin:2em}td,th{padding:2px 8px;text-align:right}"
              "td:first-child{text-align:left}table{border-collapse:collapse}tr:nth-child(even){background:#f4f4f4}"
