@@ -1,8 +1,9 @@
-"""Train/val/test partitioning of extracted images: mean partitioning (the paper's M) and the random baseline."""
+"""Train/val/test partitioning of images: mean partitioning (the paper's M) and a random baseline."""
 
 from __future__ import annotations
 
 import math
+import numbers
 from collections.abc import Sequence
 from fractions import Fraction
 from itertools import combinations
@@ -15,15 +16,15 @@ DEFAULT_RATIOS: tuple[float, float, float] = (4, 3, 3)
 
 
 def integer_ratios(ratios: Sequence[float]) -> tuple[int, ...]:
-    """Reduce positive ratios to the smallest integers with the same proportions, e.g. (0.8, 0.1, 0.1) → (8, 1, 1)."""
+    """Smallest integers with the same proportions as positive ratios, e.g. (0.8, 0.1, 0.1) → (8, 1, 1)."""
     if len(ratios) != len(SPLITS):
         raise ValueError(f"ratios must have {len(SPLITS)} entries (train, val, test), got {len(ratios)}")
     fractions = []
     for r in ratios:
-        if not (isinstance(r, int | float) and math.isfinite(r) and r > 0):
+        if isinstance(r, bool) or not isinstance(r, numbers.Real) or not (math.isfinite(r) and r > 0):
             raise ValueError(f"ratios must be positive finite numbers, got {tuple(ratios)}")
         # limit_denominator keeps float noise (0.1 + 0.2) from exploding the block size
-        fractions.append(Fraction(r).limit_denominator(1000))
+        fractions.append(Fraction(float(r)).limit_denominator(1000))
     common = math.lcm(*(f.denominator for f in fractions))
     ints = [int(f * common) for f in fractions]
     divisor = math.gcd(*ints)
@@ -45,7 +46,7 @@ def dealing_order(ratios: Sequence[int]) -> list[int]:
 
 
 def split_sizes(n: int, ratios: Sequence[float] = DEFAULT_RATIOS) -> dict[str, int]:
-    """Split sizes both partitions produce for n items: exact ratios per full block, the dealing order for the rest."""
+    """Split sizes both partitions give n items: exact ratios per full block, dealing order for the rest."""
     ints = integer_ratios(ratios)
     full, rest = divmod(n, sum(ints))
     sizes = [full * r for r in ints]

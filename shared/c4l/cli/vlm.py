@@ -1,0 +1,68 @@
+"""`c4l vlm ...`: train and inspect the offline demo VLM."""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+import typer
+
+from c4l.cli.common import fail, writable_dir
+
+vlm_app = typer.Typer(help="The VLM that scores images against scenario prompts.", no_args_is_help=True)
+
+DataDirOption = typer.Option(
+    Path("./var"), "--data-dir", envvar="C4L_DATA_DIR", help="Data directory (env C4L_DATA_DIR)."
+)
+
+
+def _progress(stage: str, done: int, total: int) -> None:
+    """One stderr line per stage step, so a long run shows it is alive."""
+    typer.echo(f"[{time.strftime('%H:%M:%S')}] {stage} {done}/{total}", err=True)
+
+
+@vlm_app.command("train-demo")
+def train_demo(
+    data_dir: Path = DataDirOption,
+    out: Path | None = typer.Option(None, "--out", help="Output dir [<data-dir>/models/demo-vlm]."),
+    n: int = typer.Option(900, "--n", min=64, help="DriveSynth training images (mixed domains)."),
+    epochs: int = typer.Option(12, "--epochs", min=1, help="Training epochs."),
+    seed: int = typer.Option(0, "--seed", help="Seed for data, init and batches; eval uses seed + 10000."),
+    eval_n: int = typer.Option(600, "--eval-n", min=10, help="Fresh mixed images for precision/recall."),
+    threads: int = typer.Option(2, "--threads", min=1, help="Torch threads."),
+    force: bool = typer.Option(False, "--force", help="Retrain even when a cached demo VLM exists."),
+    as_json: bool = typer.Option(False, "--json", help="Print the report as JSON."),
+) -> None:
+    """Train the small open_clip demo model on DriveSynth captions (cached) and print its report."""
+    from c4l.ml.vlm.demo import CARD_FILE, demo_report, train_demo_vlm
+    from c4l.ml.vlm.resolve import demo_vlm_dir
+
+    target = out if out is not None else demo_vlm_dir(data_dir)
+    writable_dir(target)
+    if (target / CARD_FILE).is_file() and not force:
+        report = demo_report(target)
+        typer.echo(f"cached demo VLM in {target} (use --force to retrain)", err=True)
+    else:
+        try:
+            report = train_demo_vlm(
+                target, n_images=n, seed=seed, epochs=epochs, threads=threads, eval_n=eval_n,
+                progress=_progress,
+            )
+        except ImportError as exc:
+            fail(f"DriveSynth is needed to train the demo VLM: {exc}")
+    typer.echo(json.dumps(report.to_dict(), indent=2) if as_json else report.summary())
+    if not report.meets_targets():
+        typer.echo("warning: fog / light_pollution below the precision 0.95 / recall 0.90 target", err=True)
+
+
+@vlm_app.command("show")
+def show(data_dir: Path = DataDirOption) -> None:
+    """Print the cached demo VLM's card report."""
+    from c4l.ml.vlm.demo import CARD_FILE, demo_report
+    from c4l.ml.vlm.resolve import demo_vlm_dir
+
+    directory = demo_vlm_dir(data_dir)
+    if not (directory / CARD_FILE).is_file():
+        fail(f"no demo VLM in {directory}; run `c4l vlm train-demo --data-dir {data_dir}`")
+    typer.echo(demo_report(directory).summary())

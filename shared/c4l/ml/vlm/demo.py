@@ -1,0 +1,406 @@
+"""Offline demo VLM: a small open_clip model trained on DriveSynth captions, so scores mean something here."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import tempfile
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import open_clip
+import torch
+from open_clip.loss import ClipLoss
+from PIL import Image
+from safetensors.torch import save_file
+
+from c4l import __version__
+from c4l.ml.vlm.confidence import extract
+from c4l.ml.vlm.prompts import BUILTIN_SCENARIOS
+from c4l.ml.vlm.scorer import VlmScorer, file_sha256, quiet_open_clip, torch_threads
+
+DEMO_MODEL_NAME = "c4l-demo-vit-v1"
+# A 2-core CPU budget: 16 px patches on a 64x96 frame (24 tokens) and a 3-layer text tower train in ~2 min.
+# Fog and glare are global appearance, so coarse patches lose little; width 128 / head_width 32 = 4 heads.
+DEMO_MODEL_CFG: dict[str, Any] = {
+    "embed_dim": 128,
+    "vision_cfg": {"image_size": [64, 96], "layers": 4, "width": 128, "head_width": 32, "patch_size": 16},
+    "text_cfg": {"context_length": 32, "vocab_size": 49408, "width": 128, "heads": 4, "layers": 3},
+}
+WEIGHTS_FILE = "model.safetensors"
+CARD_FILE = "card.json"
+CARD_FORMAT = "c4l-demo-vlm/1"
+TARGET_SCENARIOS = ("fog", "light_pollution")
+
+# Stage callback: (stage, done, total), e.g. ("train", 3, 10) after epoch 3 of 10.
+ProgressFn = Callable[[str, int, int], None]
+
+_config_dir: tempfile.TemporaryDirectory[str] | None = None
+
+
+def register_model_config(name: str, cfg: dict[str, Any]) -> None:
+    """Make an architecture known to open_clip by name; re-registering the same config is a no-op."""
+    global _config_dir
+    wanted = json.loads(json.dumps(cfg))  # tuples → lists, as open_clip reads it back from JSON
+    existing = open_clip.get_model_config(name)
+    if existing is not None:
+        if existing != wanted:
+            raise ValueError(f"open_clip already has a different config named {name!r}")
+        return
+    # open_clip only registers configs from JSON files; keep them in one temp dir for the process
+    if _config_dir is None:
+        _config_dir = tempfile.TemporaryDirectory(prefix="c4l-open-clip-configs-")
+    path = Path(_config_dir.name) / f"{name}.json"
+    path.write_text(json.dumps(wanted))
+    open_clip.add_model_config(path)
+
+
+def register_demo_config() -> str:
+    """Register the demo architecture with open_clip and return its name."""
+    register_model_config(DEMO_MODEL_NAME, DEMO_MODEL_CFG)
+    return DEMO_MODEL_NAME
+
+
+@dataclass(frozen=True)
+class ExtractionScore:
+    """Zero-shot extraction quality of one scenario against DriveSynth's true domains."""
+
+    scenario: str
+    threshold: float
+    true_positives: int
+    false_positives: int
+    false_negatives: int
+
+    @property
+    def precision(self) -> float:
+        """TP / (TP + FP); 1.0 when nothing was extracted."""
+        extracted = self.true_positives + self.false_positives
+        return self.true_positives / extracted if extracted else 1.0
+
+    @property
+    def recall(self) -> float:
+        """TP / (TP + FN); 1.0 when the set holds no image of the scenario."""
+        actual = self.true_positives + self.false_negatives
+        return self.true_positives / actual if actual else 1.0
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-able form with precision and recall."""
+        return {**asdict(self), "precision": self.precision, "recall": self.recall}
+
+
+@dataclass(frozen=True)
+class DemoVlmReport:
+    """What train_demo_vlm made, how long it took and how well it extracts the built-in scenarios."""
+
+    path: str
+    vlm_id: str
+    model_name: str
+    sha256: str
+    training: dict[str, Any]
+    timing: dict[str, float]
+    final_loss: float
+    eval_set: dict[str, Any]
+    scores: dict[str, ExtractionScore] = field(default_factory=dict)
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-able form (the card's report section)."""
+        data = asdict(self)
+        data["scores"] = {name: score.to_dict() for name, score in self.scores.items()}
+        return data
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> DemoVlmReport:
+        """Inverse of `to_dict`."""
+        scores = {
+            name: ExtractionScore(
+                scenario=s["scenario"], threshold=s["threshold"], true_positives=s["true_positives"],
+                false_positives=s["false_positives"], false_negatives=s["false_negatives"],
+            )
+            for name, s in data["scores"].items()
+        }
+        return cls(**{**data, "scores": scores})
+
+    def meets_targets(self, precision: float = 0.95, recall: float = 0.90) -> bool:
+        """Whether fog and light_pollution reach the issue's zero-shot targets."""
+        scores = [self.scores[s] for s in TARGET_SCENARIOS]
+        return all(s.precision >= precision and s.recall >= recall for s in scores)
+
+    def summary(self) -> str:
+        """Human-readable lines for the CLI."""
+        lines = [
+            f"demo VLM  {self.vlm_id}",
+            f"  weights   {self.path}",
+            f"  trained   {self.training['n_images']} DriveSynth images x {self.training['epochs']} epochs, "
+            f"seed {self.training['seed']}, {self.training['threads']} threads",
+            f"  time      data {self.timing['data_s']:.1f} s, train {self.timing['train_s']:.1f} s, "
+            f"eval {self.timing['eval_s']:.1f} s, total {self.timing['total_s']:.1f} s wall "
+            f"(data + train {self.timing.get('data_and_train_cpu_s', float('nan')):.1f} s CPU)",
+            f"  eval set  fresh mixed DriveSynth, n={self.eval_set['n']}, seed {self.eval_set['seed']}",
+        ]
+        for name, score in self.scores.items():
+            mark = " (target P>=0.95 R>=0.90)" if name in TARGET_SCENARIOS else ""
+            lines.append(
+                f"  {name:<16} precision {score.precision:.3f}  recall {score.recall:.3f}  "
+                f"(tp {score.true_positives}, fp {score.false_positives}, fn {score.false_negatives}){mark}"
+            )
+        return "\n".join(lines)
+
+
+@dataclass(frozen=True)
+class _CaptionedSet:
+    """Preprocessed pixels, their tokenized captions (a ragged list per image) and true domains."""
+
+    pixels: torch.Tensor
+    captions: list[torch.Tensor]
+    domains: list[str]
+
+
+def _render(n: int, seed: int, size: tuple[int, int]) -> list[Any]:
+    """A mixed DriveSynth set (imported lazily: DriveSynth is only needed to train or evaluate)."""
+    from c4l.ml.synth import generate
+
+    return generate("mixed", n, seed, size=size)
+
+
+def _training_set(
+    samples: Sequence[Any], preprocess: Callable[[Image.Image], torch.Tensor], tokenizer: Callable
+) -> _CaptionedSet:
+    """Run the eval transform once per image and tokenize every caption once, so epochs only do math."""
+    pixels = torch.stack([preprocess(Image.fromarray(s.image)) for s in samples])
+    captions = [tokenizer(list(s.captions)) for s in samples]
+    return _CaptionedSet(pixels=pixels, captions=captions, domains=[s.domain for s in samples])
+
+
+def _cosine_lr(step: int, total: int, base: float, warmup: int) -> float:
+    """Linear warm-up then cosine decay to zero."""
+    if step < warmup:
+        return base * (step + 1) / warmup
+    progress = (step - warmup) / max(1, total - warmup)
+    return 0.5 * base * (1.0 + math.cos(math.pi * progress))
+
+
+def train_one_epoch(
+    model: torch.nn.Module,
+    data: _CaptionedSet,
+    optimizer: torch.optim.Optimizer,
+    loss_fn: ClipLoss,
+    *,
+    batch_size: int,
+    generator: torch.Generator,
+    step: int,
+    total_steps: int,
+    lr: float,
+) -> tuple[float, int]:
+    """One pass of contrastive training with one random caption per image; returns (mean loss, next step)."""
+    model.train()
+    order = torch.randperm(len(data.pixels), generator=generator)
+    losses = []
+    # drop the ragged last batch: a contrastive batch of a handful of pairs is mostly noise
+    for start in range(0, len(order) - batch_size + 1, batch_size):
+        index = order[start : start + batch_size]
+        images = data.pixels[index]
+        # horizontal flip keeps every caption true (no caption says left or right)
+        flip = torch.rand(len(index), generator=generator) < 0.5
+        images = torch.where(flip[:, None, None, None], images.flip(-1), images)
+        picks = [int(torch.randint(len(data.captions[i]), (1,), generator=generator)) for i in index.tolist()]
+        texts = torch.stack([data.captions[i][p] for i, p in zip(index.tolist(), picks, strict=True)])
+        for group in optimizer.param_groups:
+            group["lr"] = _cosine_lr(step, total_steps, lr, warmup=max(1, total_steps // 20))
+        image_features, text_features, logit_scale = model(images, texts)
+        loss = loss_fn(image_features, text_features, logit_scale)
+        optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        optimizer.step()
+        with torch.no_grad():
+            # CLIP's clamp: a temperature above 100 makes training unstable
+            model.logit_scale.clamp_(0, math.log(100))
+        losses.append(loss.item())
+        step += 1
+    return float(np.mean(losses)) if losses else float("nan"), step
+
+
+def _optimizer(model: torch.nn.Module, lr: float, weight_decay: float) -> torch.optim.AdamW:
+    """AdamW without decay on gains, biases and logit_scale, as open_clip's training script does."""
+    decay, no_decay = [], []
+    for name, param in model.named_parameters():
+        exclude = param.ndim < 2 or "bn" in name or "ln" in name or "bias" in name or "logit_scale" in name
+        (no_decay if exclude else decay).append(param)
+    groups = [{"params": decay, "weight_decay": weight_decay}, {"params": no_decay, "weight_decay": 0.0}]
+    return torch.optim.AdamW(groups, lr=lr, betas=(0.9, 0.98), eps=1e-6)
+
+
+def evaluate_extraction(
+    scorer: VlmScorer, images: Sequence[np.ndarray], domains: Sequence[str], *, batch_size: int = 64
+) -> dict[str, ExtractionScore]:
+    """Zero-shot precision/recall of every built-in scenario at its default threshold against true domains."""
+    embeddings = scorer.encode_images(images, batch_size=batch_size)
+    truth = np.asarray(domains)
+    scores = {}
+    for name, scenario in BUILTIN_SCENARIOS.items():
+        picked = extract(scorer.score_embeddings(embeddings, scenario), scenario.threshold)
+        actual = truth == name
+        scores[name] = ExtractionScore(
+            scenario=name,
+            threshold=scenario.threshold,
+            true_positives=int(np.sum(picked & actual)),
+            false_positives=int(np.sum(picked & ~actual)),
+            false_negatives=int(np.sum(~picked & actual)),
+        )
+    return scores
+
+
+def _atomic_write(path: Path, write: Callable[[Path], None]) -> None:
+    """Write through a temp file in the same directory and rename, so readers never see half a file."""
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
+    os.close(fd)
+    try:
+        write(Path(tmp))
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+
+
+def train_demo_vlm(
+    out_path: str | Path,
+    *,
+    n_images: int = 900,
+    seed: int = 0,
+    epochs: int = 12,
+    size: tuple[int, int] = (160, 96),
+    threads: int = 2,
+    batch_size: int = 64,
+    lr: float = 1e-3,
+    eval_n: int = 600,
+    eval_seed: int | None = None,
+    progress: ProgressFn | None = None,
+) -> DemoVlmReport:
+    """Train the demo open_clip model on DriveSynth captions with ClipLoss; write weights + card to out_path.
+
+    `size` is DriveSynth's render size (W, H) for training; the eval set is a fresh mixed set at DriveSynth's
+    default size with `eval_seed` (default seed + 10_000), scored zero-shot with the built-in prompts.
+    """
+    out_dir = Path(out_path)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    eval_seed = seed + 10_000 if eval_seed is None else eval_seed
+    if eval_seed == seed:
+        raise ValueError("eval_seed must differ from the training seed")
+    report_progress = progress or (lambda stage, done, total: None)
+    started, cpu_started = time.perf_counter(), time.process_time()
+    with torch_threads(threads):
+        name = register_demo_config()
+        torch.manual_seed(seed)
+        with quiet_open_clip():
+            model, _, preprocess = open_clip.create_model_and_transforms(name, pretrained=None)
+        tokenizer = open_clip.get_tokenizer(name)
+
+        report_progress("data", 0, n_images)
+        data = _training_set(_render(n_images, seed, size), preprocess, tokenizer)
+        report_progress("data", n_images, n_images)
+        data_s = time.perf_counter() - started
+
+        optimizer = _optimizer(model, lr, weight_decay=0.1)
+        loss_fn = ClipLoss()
+        generator = torch.Generator().manual_seed(seed)
+        total_steps = epochs * (n_images // batch_size)
+        step, loss = 0, float("nan")
+        for epoch in range(epochs):
+            loss, step = train_one_epoch(
+                model, data, optimizer, loss_fn, batch_size=batch_size, generator=generator,
+                step=step, total_steps=total_steps, lr=lr,
+            )
+            report_progress("train", epoch + 1, epochs)
+        train_s = time.perf_counter() - started - data_s
+        # CPU seconds next to wall seconds: on a shared machine the wall clock mostly measures the neighbours
+        train_cpu_s = time.process_time() - cpu_started
+
+        weights = out_dir / WEIGHTS_FILE
+        state = {k: v.detach().contiguous() for k, v in model.state_dict().items()}
+        _atomic_write(weights, lambda tmp: save_file(state, str(tmp), metadata={"model_name": name}))
+        scorer = load_weights(weights, name, threads=threads)
+
+        report_progress("eval", 0, eval_n)
+        eval_started = time.perf_counter()
+        eval_samples = _render(eval_n, eval_seed, _default_size())
+        images, domains = [s.image for s in eval_samples], [s.domain for s in eval_samples]
+        scores = evaluate_extraction(scorer, images, domains)
+        report_progress("eval", eval_n, eval_n)
+        eval_s = time.perf_counter() - eval_started
+
+    report = DemoVlmReport(
+        path=str(weights),
+        vlm_id=scorer.vlm_id,
+        model_name=name,
+        sha256=file_sha256(weights),
+        training={
+            "data": "DriveSynth mixed (default mix), captions",
+            "n_images": n_images, "epochs": epochs, "seed": seed, "size": list(size), "threads": threads,
+            "batch_size": batch_size, "lr": lr, "loss": "open_clip.loss.ClipLoss",
+        },
+        timing={
+            "data_s": round(data_s, 2), "train_s": round(train_s, 2), "eval_s": round(eval_s, 2),
+            "total_s": round(time.perf_counter() - started, 2),
+            "data_and_train_cpu_s": round(train_cpu_s, 2),
+        },
+        final_loss=loss,
+        eval_set={"domain": "mixed", "n": eval_n, "seed": eval_seed, "size": list(_default_size())},
+        scores=scores,
+    )
+    card = {
+        "format": CARD_FORMAT,
+        "model_name": name,
+        "model_cfg": DEMO_MODEL_CFG,
+        "weights": WEIGHTS_FILE,
+        "sha256": report.sha256,
+        "vlm_id": report.vlm_id,
+        "c4l_version": __version__,
+        "open_clip_version": open_clip.__version__,
+        "report": report.to_dict(),
+    }
+    # the card goes last: its presence marks a complete, usable cache entry
+    _atomic_write(out_dir / CARD_FILE, lambda tmp: tmp.write_text(json.dumps(card, indent=2)))
+    return report
+
+
+def _default_size() -> tuple[int, int]:
+    """DriveSynth's default render size, the size users upload."""
+    from c4l.ml.synth import DEFAULT_SIZE
+
+    return tuple(DEFAULT_SIZE)
+
+
+def load_weights(path: str | Path, model_name: str, *, threads: int | None = None) -> VlmScorer:
+    """Scorer from demo weights (safetensors) for an already registered architecture."""
+    return VlmScorer.from_checkpoint(path, model_name, threads=threads)
+
+
+def read_card(path: str | Path) -> dict[str, Any]:
+    """The demo VLM's JSON card from its directory (or from the weights file next to it)."""
+    path = Path(path)
+    card_path = path / CARD_FILE if path.is_dir() else path.parent / CARD_FILE
+    card = json.loads(card_path.read_text())
+    if card.get("format") != CARD_FORMAT:
+        raise ValueError(f"{card_path}: not a demo VLM card (format {card.get('format')!r})")
+    return card
+
+
+def load_demo_vlm(path: str | Path, *, threads: int | None = None) -> VlmScorer:
+    """Scorer from a directory written by train_demo_vlm; refuses weights whose sha256 is not the card's."""
+    path = Path(path)
+    card = read_card(path)
+    weights = path / card["weights"] if path.is_dir() else path
+    register_model_config(card["model_name"], card["model_cfg"])
+    scorer = load_weights(weights, card["model_name"], threads=threads)
+    if not scorer.vlm_id.endswith(card["sha256"]):
+        raise ValueError(f"{weights}: sha256 differs from its card; run `c4l vlm train-demo --force`")
+    return scorer
+
+
+def demo_report(path: str | Path) -> DemoVlmReport:
+    """The training report stored in a demo VLM's card."""
+    return DemoVlmReport.from_dict(read_card(path)["report"])
