@@ -29,7 +29,8 @@ class RoundCreate(BaseModel):
     n_copies: int = Field(8, ge=2, le=12)
     variant: Literal["image", "box"] = "image"
     budget: dict[str, int] | None = None
-    test_sets: list[TargetSpec] = Field(default_factory=list, description="evaluated besides the round's own test split")
+    test_sets: list[TargetSpec] = Field(default_factory=list,
+                                        description="evaluated besides the round's own test split")
     idempotency_key: str | None = Field(None, max_length=200)
 
 
