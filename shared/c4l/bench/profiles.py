@@ -1,0 +1,100 @@
+"""Sizes and hyper-parameters of a `c4l bench paper` run: `tiny` (tests), `small` (smoke check), `full`."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import asdict, dataclass, field, replace
+from typing import Any
+
+from c4l.ml.synth import DEFAULT_MIX
+
+# Seed offsets of the generated sets: per benchmark seed s, set X uses DriveSynth seed OFFSET_X + s. They keep
+# clear of the demo VLM's own data (mixed seed 0 for training, mixed seed 10000 for its evaluation).
+ROUTINE_SEED_OFFSET = 1000
+POOL_SEED_OFFSET = 2000
+EXTERNAL_SEED_OFFSET = 3000
+
+
+@dataclass(frozen=True)
+class BenchProfile:
+    """Everything that decides the numbers of a benchmark run, except the seed."""
+
+    name: str
+    size: tuple[int, int]  # (W, H) of every generated image; the detector runs at this size, no rescale
+    n_routine_train: int  # clear images: the routine ("WAYMO") set
+    n_routine_val: int
+    n_routine_test: int
+    n_pool: int  # the mixed corner pool the VLM extracts from
+    n_external: int  # per corner case: a fixed external test set (never partitioned, never used for a choice)
+    pretrain_epochs: int
+    pretrain_lr: float
+    finetune_epochs: int  # per round
+    finetune_lr: float
+    joint_epochs: int
+    batch_size: int = 8
+    # the paper freezes its (ImageNet/Waymo-trained) backbone; ours is a from-scratch tiny net that has only seen
+    # clear frames, and frozen it cannot learn the dark light-pollution scenes (docs/benchmark.md, chosen on val)
+    freeze_backbone: bool = False
+    core_fraction: float | None = 0.5  # share of each replay batch from the core set (None: by set sizes)
+    core_share: float = 0.10  # initial core set: this share of the routine train split, drawn at random
+    aug_copies: int = 2  # k augmented copies per training image in the Aug rows
+    tau: float = 0.4  # σ > τ joins the core set (VLM-C4L)
+    n_tta_copies: int = 8  # N copies for σ
+    sigma_score_threshold: float = 0.3
+    threshold: float | None = None  # VLM extraction threshold; None: each built-in scenario's own (0.5)
+    rounds: tuple[str, ...] = ("light_pollution", "fog")
+    pool_mix: dict[str, float] = field(default_factory=lambda: dict(DEFAULT_MIX))
+    ablation_taus: tuple[float, ...] = (0.2, 0.4, 0.6)
+    ablation_core_shares: tuple[float, ...] = (0.03, 0.10, 0.20)
+    # how the demo VLM is trained when <data_dir>/models/demo-vlm/ holds none (train_demo_vlm's arguments)
+    vlm_train: dict[str, Any] = field(default_factory=lambda: {"n_images": 900, "epochs": 12, "eval_n": 600})
+
+    def __post_init__(self) -> None:
+        for name in ("size", "rounds", "ablation_taus", "ablation_core_shares"):
+            object.__setattr__(self, name, tuple(getattr(self, name)))
+        if len(self.rounds) < 1 or len(set(self.rounds)) != len(self.rounds):
+            raise ValueError(f"rounds must name distinct scenarios, got {self.rounds}")
+        if not 0 < self.core_share <= 1:
+            raise ValueError(f"core_share must be in (0, 1], got {self.core_share}")
+
+    @property
+    def n_routine(self) -> int:
+        """All routine images (train + val + test)."""
+        return self.n_routine_train + self.n_routine_val + self.n_routine_test
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-able form, stored in results.json."""
+        return json.loads(json.dumps(asdict(self)))
+
+    def with_overrides(self, **changes: Any) -> BenchProfile:
+        """A copy with some fields changed (the ablations, tests)."""
+        return replace(self, **changes)
+
+
+def digest(*parts: Any) -> str:
+    """Short stable hash of JSON-able parts: the cache key of data, base models and rows."""
+    text = json.dumps(parts, sort_keys=True, default=str)
+    return hashlib.sha256(text.encode()).hexdigest()[:12]
+
+
+PROFILES: dict[str, BenchProfile] = {
+    # unit test: seconds; numbers mean nothing, only the structure is checked
+    "tiny": BenchProfile(
+        "tiny", size=(96, 64), n_routine_train=16, n_routine_val=6, n_routine_test=6, n_pool=30, n_external=4,
+        pretrain_epochs=1, pretrain_lr=2e-3, finetune_epochs=1, finetune_lr=1e-3, joint_epochs=1,
+        n_tta_copies=2, threshold=0.0, ablation_taus=(0.2, 0.4), ablation_core_shares=(0.1, 0.2),
+        vlm_train={"n_images": 64, "epochs": 1, "eval_n": 12},
+    ),
+    # smoke check: a few minutes for one seed; the pipeline runs end to end, the numbers are noisy
+    "small": BenchProfile(
+        "small", size=(256, 160), n_routine_train=200, n_routine_val=40, n_routine_test=60, n_pool=400,
+        n_external=40, pretrain_epochs=4, pretrain_lr=2e-3, finetune_epochs=2, finetune_lr=5e-4, joint_epochs=2,
+    ),
+    # the paper's tables: sized so that 3 seeds fit 90 minutes on 2 free cores (docs/benchmark.md)
+    "full": BenchProfile(
+        "full", size=(256, 160), n_routine_train=720, n_routine_val=120, n_routine_test=300, n_pool=1500,
+        n_external=200, pretrain_epochs=10, pretrain_lr=2e-3, finetune_epochs=5, finetune_lr=5e-4,
+        joint_epochs=5,
+    ),
+}

@@ -1,0 +1,60 @@
+"""`c4l bench ...`: benchmarks run in-process on DriveSynth (not in CI)."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import typer
+
+from c4l.cli.common import fail, writable_dir
+
+bench_app = typer.Typer(help="Benchmarks of the method, run in-process on DriveSynth.", no_args_is_help=True)
+
+
+def _parse_seeds(text: str) -> list[int]:
+    try:
+        seeds = [int(part) for part in text.split(",") if part.strip()]
+    except ValueError:
+        fail(f"--seeds {text!r} is not a comma-separated list of integers, e.g. 0,1,2", 2)
+    if not seeds or any(s < 0 for s in seeds) or len(set(seeds)) != len(seeds):
+        fail(f"--seeds {text!r} must list distinct integers >= 0, e.g. 0,1,2", 2)
+    return seeds
+
+
+@bench_app.command("paper")
+def paper(
+    seeds: str = typer.Option("0,1,2", "--seeds", help="Comma-separated seeds; tables report mean ± std."),
+    profile: str = typer.Option("full", "--profile", help="small (smoke check, minutes) or full (the tables)."),
+    ablations: bool = typer.Option(False, "--ablations", help="Also run VLM-C4L over τ and initial core size."),
+    out: Path | None = typer.Option(None, "--out", help="Output dir [bench/out/paper-<profile>]."),
+    data_dir: Path = typer.Option(
+        Path("./var"), "--data-dir", envvar="C4L_DATA_DIR",
+        help="Data directory holding the cached demo VLM (models/demo-vlm/; trained if missing).",
+    ),
+    threads: int = typer.Option(
+        min(2, os.cpu_count() or 1), "--threads", min=1, help="Torch threads (use 1 on a busy machine)."
+    ),
+    jobs: int = typer.Option(
+        1, "--jobs", min=1, help="Run seeds in N worker processes of 1 torch thread each (2 on a free 2-core box)."
+    ),
+    plots: bool = typer.Option(True, "--plots/--no-plots", help="Write PNG plots."),
+) -> None:
+    """Reproduce the paper's Tables 2-5 on DriveSynth: results.json, results.md and plots/ in the out dir."""
+    from c4l.bench.paper import run_paper
+    from c4l.bench.profiles import PROFILES
+
+    if profile not in PROFILES:
+        fail(f"unknown --profile {profile!r}: use one of {', '.join(PROFILES)}", 2)
+    seed_list = _parse_seeds(seeds)
+    target = out if out is not None else Path("bench/out") / f"paper-{profile}"
+    writable_dir(target)
+    writable_dir(data_dir)
+    results = run_paper(PROFILES[profile], seed_list, target, data_dir, ablations=ablations, threads=threads,
+                        jobs=jobs, plots=plots)
+    summary = results["summary"]["targets"]
+    written = [target / "results.json", target / "results.md", *([target / "plots"] if plots else [])]
+    typer.echo("wrote " + ", ".join(str(p) for p in written))
+    for t in summary.values():
+        typer.echo(f"  {'PASS' if t['pass'] else 'MISS'}  {t['target']}")
+    typer.echo(f"wall time {results['wall_s']:.0f} s")

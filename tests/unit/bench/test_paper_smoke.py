@@ -1,0 +1,118 @@
+"""`c4l bench paper` at a toy size: every row, mean ± std cells, forgetting matrices, targets, cache reuse."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import pytest
+from typer.testing import CliRunner
+
+from c4l.bench.paper import run_paper
+from c4l.bench.profiles import PROFILES
+from c4l.bench.rows import MAIN_ROWS, ablation_rows
+from c4l.bench.tables import CORNER_COLUMNS, ROUTINE_COLUMNS, VIEWS
+from c4l.cli.main import app
+from c4l.ml.vlm.demo import register_demo_config
+from c4l.ml.vlm.scorer import VlmScorer
+
+pytestmark = pytest.mark.unit
+
+PROFILE = PROFILES["tiny"]  # 96x64, tens of images, 1 epoch, extraction threshold 0 (the VLM is random)
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict[str, Any], list[str]]:
+    out = tmp_path_factory.mktemp("bench")
+    scorer = VlmScorer.random_init(register_demo_config(), seed=0, threads=1)
+    logs: list[str] = []
+    results = run_paper(PROFILE, [0], out, out / "data", ablations=True, threads=1, scorer=scorer,
+                        log=logs.append)
+    return out, results, logs
+
+
+def _is_cell(cell: dict[str, Any]) -> bool:
+    return set(cell) >= {"mean", "std", "n", "values"} and cell["n"] == 1 and cell["std"] == 0.0
+
+
+def test_writes_json_markdown_and_plots(run: tuple[Path, dict[str, Any], list[str]]) -> None:
+    out, results, _ = run
+    on_disk = json.loads((out / "results.json").read_text())
+    assert on_disk["summary"]["tables"].keys() == results["summary"]["tables"].keys()
+    assert on_disk["vlm"]["vlm_id"] == "open_clip/c4l-demo-vit-v1/random-init:seed=0"
+    markdown = (out / "results.md").read_text()
+    for row in (*MAIN_ROWS, *ablation_rows(PROFILE)):
+        assert f"| {row.label} |" in markdown
+    for name in ("corner_ap", "forgetting", "sigma", "ablations"):
+        assert (out / "plots" / f"{name}.png").stat().st_size > 1000
+
+
+def test_every_row_has_every_column_as_mean_and_std(run: tuple[Path, dict[str, Any], list[str]]) -> None:
+    _, results, _ = run
+    names = [r.name for r in (*MAIN_ROWS, *ablation_rows(PROFILE))]
+    assert [r["name"] for r in results["rows"]] == names
+    for view in VIEWS:
+        table = results["summary"]["tables"][view]
+        assert list(table) == names
+        expected = {f"routine/{c}" for c in ROUTINE_COLUMNS}
+        expected |= {f"{s}/{c}" for s in PROFILE.rounds for c in CORNER_COLUMNS}
+        for row in names:
+            assert set(table[row]) == expected
+            assert all(_is_cell(cell) for cell in table[row].values())
+
+
+def test_forgetting_matrix_has_one_row_per_model_and_one_column_per_test_set(
+    run: tuple[Path, dict[str, Any], list[str]],
+) -> None:
+    _, results, _ = run
+    matrices = results["summary"]["forgetting"]
+    columns = ["routine", *(f"{s}/split" for s in PROFILE.rounds), *(f"{s}/external" for s in PROFILE.rounds)]
+    assert "no_finetune" not in matrices
+    for name, matrix in matrices.items():
+        expected_rows = 2 if name == "joint" else 1 + len(PROFILE.rounds)
+        assert matrix["columns"] == columns
+        assert len(matrix["rows"]) == len(matrix["ap"]) == expected_rows
+        assert all(len(r) == len(columns) and all(_is_cell(c) for c in r) for r in matrix["ap"])
+
+
+def test_only_vlm_c4l_updates_its_core_set(run: tuple[Path, dict[str, Any], list[str]]) -> None:
+    _, results, _ = run
+    rows = results["per_seed"][0]["rows"]
+    for name, row in rows.items():
+        updates = [r for r in row["rounds"] if "core_update" in r]
+        if name.startswith("vlm_c4l"):
+            assert len(updates) == len(PROFILE.rounds)
+            assert all(len(u["core_update"]["sigmas"]) == u["train"]["train_samples_per_epoch"]
+                       // (1 + PROFILE.aug_copies) for u in updates)
+        else:
+            assert updates == []
+    assert rows["finetune_no_replay"]["rounds"][1]["train"]["core_images"] == 0
+    assert rows["vlm_db"]["rounds"][1]["train"]["core_images"] == round(PROFILE.core_share * PROFILE.n_routine_train)
+
+
+def test_targets_are_reported_with_a_verdict(run: tuple[Path, dict[str, Any], list[str]]) -> None:
+    _, results, _ = run
+    targets = results["summary"]["targets"]
+    assert set(targets) == {"corner_gain_2x", "routine_drop", "forgetting", "beats_ablations"}
+    assert all(isinstance(t["pass"], bool) for t in targets.values())
+    # rivals: Table 3's rows and the ablation rows that differ from the main VLM-C4L row
+    rivals = {k.rsplit("/", 1)[0] for k in targets["beats_ablations"]["cells"]}
+    assert rivals == {"random", "vlm_db", "random_aug", "vlm_c4l_tau0.2", "vlm_c4l_core20pct"}
+
+
+def test_a_rerun_reads_every_row_back_from_the_cache(run: tuple[Path, dict[str, Any], list[str]]) -> None:
+    out, first, _ = run
+    scorer = VlmScorer.random_init(register_demo_config(), seed=0, threads=1)
+    again = run_paper(PROFILE, [0], out, out / "data", ablations=True, threads=1, scorer=scorer, plots=False,
+                      log=lambda _: None)
+    assert all(r["cached"] for r in again["per_seed"][0]["rows"].values())
+    assert again["summary"]["tables"] == first["summary"]["tables"]
+
+
+def test_cli_refuses_bad_seeds_and_profiles(tmp_path: Path) -> None:
+    runner = CliRunner()
+    bad_seeds = runner.invoke(app, ["bench", "paper", "--seeds", "0,x", "--out", str(tmp_path)])
+    assert bad_seeds.exit_code == 2 and "--seeds" in bad_seeds.output
+    bad_profile = runner.invoke(app, ["bench", "paper", "--profile", "huge", "--out", str(tmp_path)])
+    assert bad_profile.exit_code == 2 and "unknown --profile" in bad_profile.output
