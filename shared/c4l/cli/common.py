@@ -5,7 +5,7 @@ from __future__ import annotations
 import os
 import sys
 from pathlib import Path
-from typing import NoReturn
+from typing import Any, NoReturn
 
 import typer
 
@@ -29,3 +29,15 @@ def writable_dir(path: Path) -> Path:
 
 def stderr_is_tty() -> bool:
     return sys.stderr.isatty()
+
+
+def call_service(service: str, method: str, path: str, **kwargs: Any) -> Any:
+    """One request to `service` (URLs and key from settings); an API error is one line and exit 1."""
+    from c4l.client import ApiError, SuiteClient
+    from c4l.settings import get_settings
+
+    with SuiteClient.from_settings(get_settings()) as client:
+        try:
+            return client.request(service, method, path, **kwargs)
+        except ApiError as exc:
+            fail(exc.detail if exc.status else str(exc))

@@ -17,9 +17,8 @@ from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn
 from rich.table import Table
 
-from c4l.cli.common import fail
-from c4l.client import TERMINAL, ApiError, SuiteClient
-from c4l.settings import get_settings
+from c4l.cli.common import call_service, fail
+from c4l.client import TERMINAL
 
 evaluations_app = typer.Typer(
     help="Evaluate models on dataset splits or COCO ground truths.", no_args_is_help=True
@@ -51,12 +50,7 @@ class Split(StrEnum):
 
 
 def _call(method: str, path: str, **kwargs: Any) -> Any:
-    """One evaluator request; an API error becomes one line naming the service's reason, exit 1."""
-    with SuiteClient.from_settings(get_settings()) as client:
-        try:
-            return client.request("evaluator", method, path, **kwargs)
-        except ApiError as exc:
-            fail(exc.detail if exc.status else str(exc))
+    return call_service("evaluator", method, path, **kwargs)
 
 
 def _print_json(data: Any) -> None:

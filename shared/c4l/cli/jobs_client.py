@@ -16,7 +16,7 @@ from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn
 from rich.table import Table
 
-from c4l.cli.common import fail
+from c4l.cli.common import call_service, fail
 from c4l.client import TERMINAL, ApiError, SuiteClient
 from c4l.settings import get_settings
 
@@ -38,12 +38,7 @@ def _client() -> SuiteClient:
 
 
 def _call(method: str, path: str, **kwargs: Any) -> Any:
-    """One trainer request; an API error becomes one line naming the service's reason, exit 1."""
-    with _client() as client:
-        try:
-            return client.request("trainer", method, path, **kwargs)
-        except ApiError as exc:
-            fail(exc.detail)
+    return call_service("trainer", method, path, **kwargs)
 
 
 def _print_json(data: Any) -> None:

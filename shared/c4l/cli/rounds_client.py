@@ -10,9 +10,8 @@ import typer
 from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
-from c4l.cli.common import fail
-from c4l.client import TERMINAL, ApiError, SuiteClient
-from c4l.settings import get_settings
+from c4l.cli.common import call_service, fail
+from c4l.client import TERMINAL
 
 round_app = typer.Typer(help="Run VLM-C4L rounds: extract → replay fine-tune → evaluate → core-set update.",
                         no_args_is_help=True)
@@ -21,11 +20,7 @@ STAGES = ["extract", "train", "evaluate", "propose", "accept", "done"]
 
 
 def _call(method: str, path: str, **kwargs: Any) -> Any:
-    with SuiteClient.from_settings(get_settings()) as client:
-        try:
-            return client.request("evaluator", method, path, **kwargs)
-        except ApiError as exc:
-            fail(exc.detail if exc.status else str(exc))
+    return call_service("evaluator", method, path, **kwargs)
 
 
 def follow(round_id: int) -> dict[str, Any]:
