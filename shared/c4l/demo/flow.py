@@ -31,8 +31,10 @@ def ensure_demo_vlm(data_dir: Path, profile: DemoProfile, console: Console) -> d
         pass
     console.print(f"training the demo VLM on {profile.vlm_images} DriveSynth images (cached in {target}) ...")
     started = time.monotonic()
+    # the toy profile's VLM is scored on a small set: its extraction means nothing anyway (threshold 0)
+    eval_n = 600 if profile.name != "toy" else 120
     report = train_demo_vlm(target, n_images=profile.vlm_images, epochs=profile.vlm_epochs, seed=profile.seed,
-                            eval_n=max(120, profile.vlm_images // 3))
+                            eval_n=eval_n)
     console.print(f"demo VLM trained in {time.monotonic() - started:.0f} s")
     del report
     return read_card(target)
