@@ -116,3 +116,9 @@ def test_cli_refuses_bad_seeds_and_profiles(tmp_path: Path) -> None:
     assert bad_seeds.exit_code == 2 and "--seeds" in bad_seeds.output
     bad_profile = runner.invoke(app, ["bench", "paper", "--profile", "huge", "--out", str(tmp_path)])
     assert bad_profile.exit_code == 2 and "unknown --profile" in bad_profile.output
+
+
+def test_worker_processes_cannot_take_a_scorer_object(tmp_path: Path) -> None:
+    scorer = VlmScorer.random_init(register_demo_config(), seed=0, threads=1)
+    with pytest.raises(ValueError, match="jobs > 1"):
+        run_paper(PROFILE, [0, 1], tmp_path, tmp_path, jobs=2, scorer=scorer)
