@@ -20,7 +20,7 @@ import torch
 from c4l.ml.vlm.confidence import confidence, normalise
 from c4l.ml.vlm.demo import CARD_FILE, load_demo_vlm, register_demo_config
 from c4l.ml.vlm.prompts import BUILTIN_SCENARIOS, ScenarioPrompts
-from c4l.ml.vlm.resolve import demo_vlm_dir
+from c4l.ml.vlm.recipe import demo_vlm_dir
 from c4l.ml.vlm.scorer import DEFAULT_MODEL, ImageInput, VlmScorer, torch_threads
 
 # a scenario the pool was never scored for: what a user adds after upload

@@ -9,6 +9,7 @@ from pathlib import Path
 import typer
 
 from c4l.cli.common import fail, writable_dir
+from c4l.ml.vlm.recipe import CARD_FILE, DEFAULT_EPOCHS, DEFAULT_EVAL_N, DEFAULT_N_IMAGES, demo_vlm_dir
 
 vlm_app = typer.Typer(help="The VLM that scores images against scenario prompts.", no_args_is_help=True)
 
@@ -26,17 +27,17 @@ def _progress(stage: str, done: int, total: int) -> None:
 def train_demo(
     data_dir: Path = DataDirOption,
     out: Path | None = typer.Option(None, "--out", help="Output dir [<data-dir>/models/demo-vlm]."),
-    n: int = typer.Option(900, "--n", min=64, help="DriveSynth training images (mixed domains)."),
-    epochs: int = typer.Option(12, "--epochs", min=1, help="Training epochs."),
+    n: int = typer.Option(DEFAULT_N_IMAGES, "--n", min=64, help="DriveSynth training images (mixed)."),
+    epochs: int = typer.Option(DEFAULT_EPOCHS, "--epochs", min=1, help="Training epochs."),
     seed: int = typer.Option(0, "--seed", help="Seed for data, init and batches; eval uses seed + 10000."),
-    eval_n: int = typer.Option(600, "--eval-n", min=10, help="Fresh mixed images for precision/recall."),
+    eval_n: int = typer.Option(DEFAULT_EVAL_N, "--eval-n", min=0, help="Fresh images for precision/recall."),
+    quick: bool = typer.Option(False, "--quick", help="Skip the zero-shot evaluation (what `c4l demo` runs)."),
     threads: int = typer.Option(2, "--threads", min=1, help="Torch threads."),
     force: bool = typer.Option(False, "--force", help="Retrain even when a cached demo VLM exists."),
     as_json: bool = typer.Option(False, "--json", help="Print the report as JSON."),
 ) -> None:
     """Train the small open_clip demo model on DriveSynth captions (cached) and print its report."""
-    from c4l.ml.vlm.demo import CARD_FILE, demo_report, train_demo_vlm
-    from c4l.ml.vlm.resolve import demo_vlm_dir
+    from c4l.ml.vlm.demo import demo_report, train_demo_vlm
 
     target = out if out is not None else demo_vlm_dir(data_dir)
     writable_dir(target)
@@ -46,21 +47,20 @@ def train_demo(
     else:
         try:
             report = train_demo_vlm(
-                target, n_images=n, seed=seed, epochs=epochs, threads=threads, eval_n=eval_n,
+                target, n_images=n, seed=seed, epochs=epochs, threads=threads, eval_n=0 if quick else eval_n,
                 progress=_progress,
             )
         except ImportError as exc:
             fail(f"DriveSynth is needed to train the demo VLM: {exc}")
     typer.echo(json.dumps(report.to_dict(), indent=2) if as_json else report.summary())
-    if not report.meets_targets():
+    if report.meets_targets() is False:
         typer.echo("warning: fog / light_pollution below the precision 0.95 / recall 0.90 target", err=True)
 
 
 @vlm_app.command("show")
 def show(data_dir: Path = DataDirOption) -> None:
     """Print the cached demo VLM's card report."""
-    from c4l.ml.vlm.demo import CARD_FILE, demo_report
-    from c4l.ml.vlm.resolve import demo_vlm_dir
+    from c4l.ml.vlm.demo import demo_report
 
     directory = demo_vlm_dir(data_dir)
     if not (directory / CARD_FILE).is_file():

@@ -22,20 +22,18 @@ from safetensors.torch import save_file
 from c4l import __version__
 from c4l.ml.vlm.confidence import extract
 from c4l.ml.vlm.prompts import BUILTIN_SCENARIOS
+from c4l.ml.vlm.recipe import (
+    CARD_FILE,
+    CARD_FORMAT,
+    DEFAULT_EPOCHS,
+    DEFAULT_EVAL_N,
+    DEFAULT_N_IMAGES,
+    DEMO_MODEL_CFG,
+    DEMO_MODEL_NAME,
+    TARGET_SCENARIOS,
+    WEIGHTS_FILE,
+)
 from c4l.ml.vlm.scorer import VlmScorer, file_sha256, quiet_open_clip, torch_threads
-
-DEMO_MODEL_NAME = "c4l-demo-vit-v1"
-# A 2-core CPU budget: 16 px patches on a 64x96 frame (24 tokens) and a 3-layer text tower train in ~2 min.
-# Fog and glare are global appearance, so coarse patches lose little; width 128 / head_width 32 = 4 heads.
-DEMO_MODEL_CFG: dict[str, Any] = {
-    "embed_dim": 128,
-    "vision_cfg": {"image_size": [64, 96], "layers": 4, "width": 128, "head_width": 32, "patch_size": 16},
-    "text_cfg": {"context_length": 32, "vocab_size": 49408, "width": 128, "heads": 4, "layers": 3},
-}
-WEIGHTS_FILE = "model.safetensors"
-CARD_FILE = "card.json"
-CARD_FORMAT = "c4l-demo-vlm/1"
-TARGET_SCENARIOS = ("fog", "light_pollution")
 
 # Stage callback: (stage, done, total), e.g. ("train", 3, 10) after epoch 3 of 10.
 ProgressFn = Callable[[str, int, int], None]
@@ -125,8 +123,10 @@ class DemoVlmReport:
         }
         return cls(**{**data, "scores": scores})
 
-    def meets_targets(self, precision: float = 0.95, recall: float = 0.90) -> bool:
-        """Whether fog and light_pollution reach the issue's zero-shot targets."""
+    def meets_targets(self, precision: float = 0.95, recall: float = 0.90) -> bool | None:
+        """Whether fog and light_pollution reach the zero-shot targets; None when not evaluated."""
+        if not all(s in self.scores for s in TARGET_SCENARIOS):
+            return None
         scores = [self.scores[s] for s in TARGET_SCENARIOS]
         return all(s.precision >= precision and s.recall >= recall for s in scores)
 
@@ -140,7 +140,8 @@ class DemoVlmReport:
             f"  time      data {self.timing['data_s']:.1f} s, train {self.timing['train_s']:.1f} s, "
             f"eval {self.timing['eval_s']:.1f} s, total {self.timing['total_s']:.1f} s wall "
             f"(data + train {self.timing.get('data_and_train_cpu_s', float('nan')):.1f} s CPU)",
-            f"  eval set  fresh mixed DriveSynth, n={self.eval_set['n']}, seed {self.eval_set['seed']}",
+            f"  eval set  fresh mixed DriveSynth, n={self.eval_set['n']}, seed {self.eval_set['seed']}"
+            if self.scores else "  eval set  none (quick mode: zero-shot evaluation skipped)",
         ]
         for name, score in self.scores.items():
             mark = " (target P>=0.95 R>=0.90)" if name in TARGET_SCENARIOS else ""
@@ -269,22 +270,27 @@ def _atomic_write(path: Path, write: Callable[[Path], None]) -> None:
 def train_demo_vlm(
     out_path: str | Path,
     *,
-    n_images: int = 900,
+    n_images: int = DEFAULT_N_IMAGES,
     seed: int = 0,
-    epochs: int = 12,
+    epochs: int = DEFAULT_EPOCHS,
     size: tuple[int, int] = (160, 96),
     threads: int = 2,
     batch_size: int = 64,
-    lr: float = 1e-3,
-    eval_n: int = 600,
+    lr: float = 3e-3,
+    eval_n: int = DEFAULT_EVAL_N,
     eval_seed: int | None = None,
     progress: ProgressFn | None = None,
 ) -> DemoVlmReport:
     """Train the demo open_clip model on DriveSynth captions with ClipLoss; write weights + card to out_path.
 
     `size` is DriveSynth's render size (W, H) for training; the eval set is a fresh mixed set at DriveSynth's
-    default size with `eval_seed` (default seed + 10_000), scored zero-shot with the built-in prompts.
+    default size with `eval_seed` (default seed + 10_000), scored zero-shot with the built-in prompts;
+    eval_n=0 skips it (the demo's quick mode).
     """
+    if n_images < batch_size:
+        raise ValueError(f"n_images ({n_images}) must be at least batch_size ({batch_size})")
+    if epochs < 1 or eval_n < 0:
+        raise ValueError("epochs must be >= 1 and eval_n >= 0")
     out_dir = Path(out_path)
     out_dir.mkdir(parents=True, exist_ok=True)
     eval_seed = seed + 10_000 if eval_seed is None else eval_seed
@@ -292,7 +298,8 @@ def train_demo_vlm(
         raise ValueError("eval_seed must differ from the training seed")
     report_progress = progress or (lambda stage, done, total: None)
     started, cpu_started = time.perf_counter(), time.process_time()
-    with torch_threads(threads):
+    # fork the global RNG: training seeds torch, the caller's random stream stays untouched
+    with torch_threads(threads), torch.random.fork_rng(devices=[]):
         name = register_demo_config()
         torch.manual_seed(seed)
         with quiet_open_clip():
@@ -320,16 +327,20 @@ def train_demo_vlm(
         train_cpu_s = time.process_time() - cpu_started
 
         weights = out_dir / WEIGHTS_FILE
+        # drop a previous card first: while the weights change, the entry reads as absent, never as corrupt
+        (out_dir / CARD_FILE).unlink(missing_ok=True)
         state = {k: v.detach().contiguous() for k, v in model.state_dict().items()}
         _atomic_write(weights, lambda tmp: save_file(state, str(tmp), metadata={"model_name": name}))
         scorer = load_weights(weights, name, threads=threads)
 
-        report_progress("eval", 0, eval_n)
         eval_started = time.perf_counter()
-        eval_samples = _render(eval_n, eval_seed, _default_size())
-        images, domains = [s.image for s in eval_samples], [s.domain for s in eval_samples]
-        scores = evaluate_extraction(scorer, images, domains)
-        report_progress("eval", eval_n, eval_n)
+        scores: dict[str, ExtractionScore] = {}
+        if eval_n > 0:
+            report_progress("eval", 0, eval_n)
+            eval_samples = _render(eval_n, eval_seed, _default_size())
+            images, domains = [s.image for s in eval_samples], [s.domain for s in eval_samples]
+            scores = evaluate_extraction(scorer, images, domains)
+            report_progress("eval", eval_n, eval_n)
         eval_s = time.perf_counter() - eval_started
 
     report = DemoVlmReport(

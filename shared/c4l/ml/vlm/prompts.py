@@ -57,6 +57,8 @@ CONDITION_PROMPTS: dict[str, tuple[str, ...]] = {
         "a street in clear weather with good visibility",
     ),
     "fog": (
+        # generic first: as the neutral of other scenarios it must claim light fog as well as dense fog
+        "a photo of a road in fog",
         "a photo of a road in dense fog",
         "a foggy road with low visibility",
         "a street covered in thick fog and haze",

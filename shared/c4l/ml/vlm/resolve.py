@@ -4,15 +4,11 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from c4l.ml.vlm.recipe import CARD_FILE, demo_vlm_dir
 from c4l.ml.vlm.scorer import VlmScorer
 
 DEMO_SPEC = "demo"
 OPENCLIP_PREFIX = "openclip:"
-
-
-def demo_vlm_dir(data_dir: str | Path) -> Path:
-    """Where the demo VLM is cached: <data_dir>/models/demo-vlm/."""
-    return Path(data_dir) / "models" / "demo-vlm"
 
 
 def load_vlm(spec: str, *, data_dir: str | Path, threads: int | None = None) -> VlmScorer:
@@ -22,7 +18,7 @@ def load_vlm(spec: str, *, data_dir: str | Path, threads: int | None = None) -> 
     A checkpoint path needs its architecture: "openclip:<model>:/path/to/weights.safetensors".
     """
     if spec == DEMO_SPEC:
-        from c4l.ml.vlm.demo import CARD_FILE, load_demo_vlm
+        from c4l.ml.vlm.demo import load_demo_vlm
 
         directory = demo_vlm_dir(data_dir)
         if not (directory / CARD_FILE).is_file():

@@ -20,7 +20,8 @@ from c4l.ml.vlm.demo import (
     train_demo_vlm,
 )
 from c4l.ml.vlm.prompts import BUILTIN_SCENARIOS
-from c4l.ml.vlm.resolve import demo_vlm_dir, load_vlm
+from c4l.ml.vlm.recipe import demo_vlm_dir
+from c4l.ml.vlm.resolve import load_vlm
 from c4l.ml.vlm.scorer import file_sha256
 
 pytest.importorskip("c4l.ml.synth", reason="DriveSynth is needed to train the demo VLM")
@@ -91,10 +92,15 @@ def test_tampered_weights_are_refused(trained: tuple[Path, DemoVlmReport], tmp_p
         load_demo_vlm(copy)
 
 
-def test_same_seed_trains_the_same_weights(trained: tuple[Path, DemoVlmReport], tmp_path: Path) -> None:
+def test_same_seed_trains_the_same_weights_and_quick_mode_skips_eval(
+    trained: tuple[Path, DemoVlmReport], tmp_path: Path
+) -> None:
     _, report = trained
-    again = train_demo_vlm(tmp_path, seed=3, **TINY)
+    again = train_demo_vlm(tmp_path, seed=3, **{**TINY, "eval_n": 0})
     assert again.sha256 == report.sha256
+    assert again.scores == {} and again.meets_targets() is None
+    assert "quick mode" in again.summary()
+    assert load_demo_vlm(tmp_path).vlm_id == report.vlm_id
 
 
 def test_eval_seed_must_differ_from_the_training_seed(tmp_path: Path) -> None:

@@ -1,0 +1,32 @@
+"""The demo VLM's recipe: its open_clip architecture, training defaults and file layout (no torch import)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+DEMO_MODEL_NAME = "c4l-demo-vit-v1"
+# Sized for a 2-core CPU: 16 px patches on a 64x96 frame (24 tokens; DriveSynth's 5:3 frame loses only a
+# thin strip to the centre crop), width 128 / head_width 32 = 4 heads. Fog and glare are global appearance,
+# so coarse patches lose little. The captions are templated, so a 2-layer, 64-wide text tower is enough;
+# a 3-layer 128-wide one cost twice the time and extracted no better (docs/vlm.md).
+DEMO_MODEL_CFG: dict[str, Any] = {
+    "embed_dim": 128,
+    "vision_cfg": {"image_size": [64, 96], "layers": 4, "width": 128, "head_width": 32, "patch_size": 16},
+    "text_cfg": {"context_length": 32, "vocab_size": 49408, "width": 64, "heads": 2, "layers": 2},
+}
+WEIGHTS_FILE = "model.safetensors"
+CARD_FILE = "card.json"
+CARD_FORMAT = "c4l-demo-vlm/1"
+TARGET_SCENARIOS = ("fog", "light_pollution")
+# The recipe measured in docs/vlm.md: many images seen few times, since longer training on fewer images
+# fits the captions' object counts and blurs fog / glare (measured: fog recall fell from 0.90 to 0.76).
+DEFAULT_N_IMAGES = 3600
+DEFAULT_EPOCHS = 8
+DEFAULT_EVAL_N = 600
+
+
+
+def demo_vlm_dir(data_dir: str | Path) -> Path:
+    """Where the demo VLM is cached: <data_dir>/models/demo-vlm/."""
+    return Path(data_dir) / "models" / "demo-vlm"
