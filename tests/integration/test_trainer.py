@@ -147,6 +147,7 @@ def test_replay_finetune_card_names_parent_and_data_versions(world: World, pretr
             "dataset_id": world.fog,
             "core_set_version_id": world.core_version,
             "hyper": {**HYPER, "core_fraction": 0.25},
+            "val_dataset_ids": [world.routine],
         }
     )
     final = world.finish(job["id"])
@@ -167,6 +168,8 @@ def test_replay_finetune_card_names_parent_and_data_versions(world: World, pretr
         "steps_per_epoch": 8,
     }
     assert card["augmentation"]["copies"] == 1
+    # model selection averaged the fog val split and the routine val split (the task not to forget)
+    assert card["best_val"]["sets"] == {"own": 12, f"dataset:{world.routine}": 16}
     assert model["weights_sha256"] != base["weights_sha256"]
     listed = world.client.get(f"{world.trainer}/v1/models", params={"parent_id": base["id"]}).json()
     assert [m["id"] for m in listed] == [model["id"]]
@@ -282,6 +285,7 @@ def test_bad_input_is_404_or_422_naming_it(world: World, pretrained: dict) -> No
         session.flush()
         hollow_id = hollow.id
     val_only = add_dataset(world.runtime, val=world.routine_images[:4], train=[], name="no-train")
+    no_val = add_dataset(world.runtime, train=world.routine_images[:4], val=[], name="no-val")
     base = pretrained["model"]["id"]
     cases = [
         ({"kind": "pretrain", "dataset_id": 99999}, 404, "dataset 99999 not found"),
@@ -321,6 +325,21 @@ def test_bad_input_is_404_or_422_naming_it(world: World, pretrained: dict) -> No
             {"kind": "pretrain", "dataset_id": world.routine, "hyper": {"core_fraction": 0.5}},
             422,
             "hyper.core_fraction: needs a core_set_version_id",
+        ),
+        (
+            {"kind": "pretrain", "dataset_id": world.routine, "val_dataset_ids": [99999]},
+            404,
+            "dataset 99999 not found",
+        ),
+        (
+            {"kind": "pretrain", "dataset_id": world.routine, "val_dataset_ids": [world.routine]},
+            422,
+            f"val_dataset_ids[0]: dataset {world.routine} is already in model selection",
+        ),
+        (
+            {"kind": "pretrain", "dataset_id": world.routine, "val_dataset_ids": [no_val]},
+            422,
+            f"val_dataset_ids[0]: dataset {no_val} has no val images",
         ),
         ({"kind": "pretrain", "dataset_id": world.routine, "hyper": {"epochs": 0}}, 422, "hyper.epochs:"),
         ({"kind": "pretrain", "dataset_id": world.routine, "hyper": {"lr": 0}}, 422, "hyper.lr:"),

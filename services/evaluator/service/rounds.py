@@ -5,7 +5,7 @@ from __future__ import annotations
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
-from c4l.db.models import Batch, CoreSet, DetectorModel, Job, Round, Scenario
+from c4l.db.models import Batch, CoreSet, Dataset, DetectorModel, Job, Round, Scenario
 from c4l.errors import InvalidInputError, not_found
 from c4l.jobs import create_job
 from c4l.schemas.rounds import RoundCreate, RoundRead
@@ -25,6 +25,9 @@ def create_round(session: Session, *, request: RoundCreate) -> tuple[Round, Job,
         raise InvalidInputError(f"base_model_id: model {base.id} has no weights")
     if session.get(CoreSet, request.core_set_id) is None:
         raise not_found("core set", request.core_set_id)
+    for dataset_id in request.val_dataset_ids:  # the trainer checks their val splits when the round submits
+        if session.get(Dataset, dataset_id) is None:
+            raise not_found("dataset", dataset_id)
     job, created = create_job(
         session, kind="round", params=request.model_dump(mode="json"), idempotency_key=request.idempotency_key
     )

@@ -77,6 +77,7 @@ def _train(client: SuiteClient, p: RoundCreate, out: dict[str, Any], round_id: i
                 "dataset_id": out["dataset_id"],
                 "core_set_version_id": out["core_set_version_before"],
                 "hyper": p.hyper.model_dump(),
+                "val_dataset_ids": p.val_dataset_ids,
                 "idempotency_key": f"round-{round_id}-finetune",
             },
         )

@@ -27,6 +27,7 @@ def training_params(session: Session, *, request: JobCreate) -> dict[str, Any]:
     dataset = _check_dataset(session, request.dataset_id, augment=request.hyper.augment)
     if base is not None:
         _check_classes_fit(dataset, base)
+    _check_val_datasets(session, request)
     n_core = _check_core_set_version(session, request)
     params["detector"] = detector
     if base is not None:
@@ -103,6 +104,25 @@ def _check_dataset(session: Session, dataset_id: int, *, augment: bool) -> Datas
         except (TypeError, ValueError) as exc:
             raise InvalidInputError(f"dataset_id: dataset {dataset_id} augmentation policy: {exc}") from None
     return dataset
+
+
+def _check_val_datasets(session: Session, request: JobCreate) -> None:
+    """Each extra model-selection dataset must exist, be another dataset than the job's, and have val images."""
+    seen: set[int] = set()
+    for index, dataset_id in enumerate(request.val_dataset_ids):
+        field = f"val_dataset_ids[{index}]"
+        if dataset_id == request.dataset_id or dataset_id in seen:
+            raise InvalidInputError(f"{field}: dataset {dataset_id} is already in model selection")
+        seen.add(dataset_id)
+        if session.get(Dataset, dataset_id) is None:
+            raise not_found("dataset", dataset_id)
+        n_val = session.scalar(
+            select(func.count())
+            .select_from(DatasetItem)
+            .where(DatasetItem.dataset_id == dataset_id, DatasetItem.split == "val")
+        )
+        if not n_val:
+            raise InvalidInputError(f"{field}: dataset {dataset_id} has no val images to select on")
 
 
 def _check_classes_fit(dataset: Dataset, base: DetectorModel) -> None:

@@ -56,6 +56,14 @@ class TrainingData:
     input_size: tuple[int, int]
     sizes: dict[int, tuple[int, int]] = field(default_factory=dict)
     dropped_boxes: int = 0
+    # dataset id -> its val records: the other tasks model selection averages over (the job's val_dataset_ids)
+    extra_val: dict[int, list[DetectionRecord]] = field(default_factory=dict)
+
+    def selection_sets(self) -> dict[str, list[DetectionRecord]]:
+        """Every val set model selection scores: the job's own val split first, then each extra dataset's."""
+        sets = {"own": self.val} if self.val else {}
+        sets.update({f"dataset:{d}": records for d, records in self.extra_val.items()})
+        return sets
 
 
 def category_names(categories: Iterable[dict[str, Any]]) -> dict[int, str]:
@@ -86,6 +94,7 @@ def load_training_data(
     dataset_id: int,
     core_set_version_id: int | None,
     classes: Sequence[str] | None = None,
+    val_dataset_ids: Sequence[int] = (),
 ) -> TrainingData:
     """Train and val records of the dataset, and the core-set version's members as replay records.
 
@@ -125,6 +134,19 @@ def load_training_data(
                 source = session.get(Dataset, source_id)
                 names_of_dataset[source_id] = category_names(source.categories) if source else own_names
             data.core.append(_record(data, blobs, image, names_of_dataset[source_id], label_of, "core"))
+
+    for val_id in val_dataset_ids:
+        other = session.get(Dataset, val_id)
+        if other is None:
+            raise LookupError(f"dataset {val_id} (val_dataset_ids) not found")
+        other_names = category_names(other.categories)
+        images = session.scalars(
+            select(Image)
+            .join(DatasetItem, DatasetItem.image_id == Image.id)
+            .where(DatasetItem.dataset_id == val_id, DatasetItem.split == "val")
+            .order_by(Image.id)
+        ).all()
+        data.extra_val[val_id] = [_record(data, blobs, image, other_names, label_of, "val") for image in images]
 
     sizes = Counter((data.sizes[r.image_id]) for r in data.train)
     data.input_size = sizes.most_common(1)[0][0] if sizes else (0, 0)

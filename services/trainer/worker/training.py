@@ -24,7 +24,7 @@ from c4l.db.base import as_utc, utcnow
 from c4l.db.models import CoreSetVersion, Dataset, DetectorModel, Job
 from c4l.jobs import JobCancelled, JobContext
 from c4l.ml.augment import AugmentationPolicy, build_augmentation
-from c4l.ml.data import DetectionDataset
+from c4l.ml.data import DetectionDataset, DetectionRecord
 from c4l.ml.detectors import build_detector
 from c4l.ml.engine import (
     EpochResult,
@@ -96,6 +96,7 @@ def _read_inputs(session: Session, ctx: JobContext, runtime: Runtime) -> JobInpu
         dataset_id=params["dataset_id"],
         core_set_version_id=params.get("core_set_version_id"),
         classes=list(base.classes) if base is not None else None,
+        val_dataset_ids=params.get("val_dataset_ids") or (),
     )
     if not data.train:
         raise ValueError(f"dataset {params['dataset_id']} has no training images")
@@ -207,7 +208,8 @@ def _train(ctx: JobContext, runtime: Runtime, workdir: Path) -> dict[str, Any]:
         if policy
         else DetectionDataset(data.train)
     )
-    val_set = DetectionDataset(data.val) if data.val else None
+    val_records = _union_by_image(data.selection_sets())
+    val_set = DetectionDataset(val_records) if val_records else None
     core_set = DetectionDataset(data.core) if data.core else None
     config = _train_config(inputs.hyper, replay=core_set is not None)
     resume = _resume_state(ctx, blobs, workdir)
@@ -254,6 +256,8 @@ def _train(ctx: JobContext, runtime: Runtime, workdir: Path) -> dict[str, Any]:
         resumed_from_epoch=resumed_from,
         torch_threads=torch.get_num_threads(),
     )
+    # what "best val AP" averaged over: each val set and its image count
+    card["best_val"]["sets"] = {name: len(records) for name, records in data.selection_sets().items()}
     row = insert_model(
         runtime.sessions,
         job_id=ctx.job_id,
@@ -276,15 +280,36 @@ def _train(ctx: JobContext, runtime: Runtime, workdir: Path) -> dict[str, Any]:
     return _result(row, outcome)
 
 
+def _union_by_image(sets: dict[str, list[DetectionRecord]]) -> list[DetectionRecord]:
+    """Every selection record once: an image in two val sets is predicted once and scored in both."""
+    union: dict[int, DetectionRecord] = {}
+    for records in sets.values():
+        for record in records:
+            union.setdefault(record.image_id, record)
+    return list(union.values())
+
+
 def _val_ap(data: TrainingData) -> Callable[[list[dict[str, Any]]], float] | None:
-    """Model selection metric: COCO AP on the val split, or None when val has no boxes to score against."""
-    gt = coco_ground_truth(data.val, data.sizes, data.classes)
-    if not gt["annotations"]:
+    """Model selection metric: the mean COCO AP over the val sets with boxes, or None when none has any.
+
+    One set is the job's own val split; with `val_dataset_ids`, each named dataset's val split counts as one
+    more task, equally weighted, so a fine-tune keeps the epoch that is best on average over old and new tasks.
+    """
+    truths = []
+    for records in data.selection_sets().values():
+        gt = coco_ground_truth(records, data.sizes, data.classes)
+        if gt["annotations"]:
+            truths.append((gt, {r.image_id for r in records}))
+    if not truths:
         return None
     from c4l.ml.metrics import coco_metrics
 
     def val_ap(detections: list[dict[str, Any]]) -> float:
-        return float(coco_metrics(gt, detections, per_class=False)["ap"])
+        aps = [
+            float(coco_metrics(gt, [d for d in detections if d["image_id"] in ids], per_class=False)["ap"])
+            for gt, ids in truths
+        ]
+        return sum(aps) / len(aps)
 
     return val_ap
 

@@ -22,7 +22,7 @@ import torch
 from c4l.bench.data import data_key, seed_data
 from c4l.bench.extraction import describe_scorer, extract_scenario, pool_embeddings, resolve_vlm
 from c4l.bench.profiles import BenchProfile
-from c4l.bench.rows import MAIN_ROWS, RowSpec, SeedContext, ablation_rows, run_row
+from c4l.bench.rows import MAIN_ROWS, RowSpec, SeedContext, ablation_rows, lever_rows, run_row
 from c4l.bench.tables import summarise, write_outputs
 from c4l.bench.training import base_model
 
@@ -52,8 +52,8 @@ class _Clock:
 
 
 def rows_for(profile: BenchProfile, ablations: bool) -> list[RowSpec]:
-    """The main rows, then (with ablations) the VLM-C4L variants over τ and core size."""
-    return [*MAIN_ROWS, *(ablation_rows(profile) if ablations else ())]
+    """The main rows, then (with ablations) the VLM-C4L variants over τ and core size and the replay-share levers."""
+    return [*MAIN_ROWS, *((*ablation_rows(profile), *lever_rows(profile)) if ablations else ())]
 
 
 def run_seed(profile: BenchProfile, seed: int, rows: Sequence[RowSpec], scorer: Any, vlm_info: dict[str, Any],

@@ -12,7 +12,7 @@ matplotlib.use("Agg")  # files only, never a window
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from c4l.bench.tables import SCENARIO_TITLES, VIEWS  # noqa: E402
+from c4l.bench.tables import SCENARIO_TITLES, VIEWS, is_variant  # noqa: E402
 
 
 def _value(cell: dict[str, Any]) -> tuple[float, float]:
@@ -21,7 +21,7 @@ def _value(cell: dict[str, Any]) -> tuple[float, float]:
 
 def corner_ap(results: dict[str, Any], path: Path) -> None:
     """Grouped bars: final corner AP of every main row, per scenario, on splits and external sets."""
-    rows = [r for r in results["rows"] if not r["name"].startswith("vlm_c4l_")]
+    rows = [r for r in results["rows"] if not is_variant(r["name"])]
     scenarios = results["profile"]["rounds"]
     groups = [(s, v) for s in scenarios for v in VIEWS]
     fig, ax = plt.subplots(figsize=(2.2 * len(groups) + 2, 4.2))
@@ -44,7 +44,7 @@ def corner_ap(results: dict[str, Any], path: Path) -> None:
 def forgetting(results: dict[str, Any], path: Path) -> None:
     """AP per round on routine and each external set, one line per sequential row."""
     matrices = {k: v for k, v in results["summary"]["forgetting"].items()
-                if not k.startswith("vlm_c4l_") and k != "joint"}
+                if not is_variant(k) and k != "joint"}
     labels = {r["name"]: r["label"] for r in results["rows"]}
     scenarios = results["profile"]["rounds"]
     columns = ["routine", *(f"{s}/external" for s in scenarios), *(f"{s}/split" for s in scenarios)]

@@ -42,6 +42,7 @@ class RowSpec:
     joint: bool = False
     tau: float | None = None
     core_share: float | None = None
+    core_fraction: float | None = None  # share of every replay batch from the core set (a lever row)
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-able form."""
@@ -70,6 +71,13 @@ def ablation_rows(profile: BenchProfile) -> tuple[RowSpec, ...]:
                      core_share=share)
              for share in profile.ablation_core_shares]
     return tuple(rows)
+
+
+def lever_rows(profile: BenchProfile) -> tuple[RowSpec, ...]:
+    """VLM-C4L with another replay share per batch (the issue's replay-ratio lever; not a paper ablation)."""
+    base = next(r for r in MAIN_ROWS if r.name == "vlm_c4l")
+    return tuple(replace(base, name=f"lever_replay{f:g}", label=f"VLM-C4L replay share {f:g}", core_fraction=f)
+                 for f in profile.lever_core_fractions)
 
 
 @dataclass
@@ -137,10 +145,14 @@ def row_key(ctx: SeedContext, row: RowSpec) -> str:
     An ablation row equal to the main VLM-C4L row (τ = 0.4, core 10%) has the same key, so it runs once.
     """
     profile = {k: v for k, v in ctx.profile.to_dict().items()
-               if k not in ("name", "ablation_taus", "ablation_core_shares", "vlm_train", "tau", "core_share")}
-    does = {k: v for k, v in row.to_dict().items() if k not in ("name", "label", "tau", "core_share")}
+               if k not in ("name", "ablation_taus", "ablation_core_shares", "lever_core_fractions", "vlm_train",
+                            "tau", "core_share")}
+    does = {k: v for k, v in row.to_dict().items()
+            if k not in ("name", "label", "tau", "core_share", "core_fraction")}
     does["tau"] = (ctx.profile.tau if row.tau is None else row.tau) if row.core_update else None
     does["core_share"] = (ctx.profile.core_share if row.core_share is None else row.core_share) if row.replay else None
+    if row.core_fraction is not None and row.core_fraction != ctx.profile.core_fraction:
+        does["core_fraction"] = row.core_fraction  # only a real override changes the key
     return digest("row", does, profile, ctx.seed, ctx.base_key, ctx.vlm_id)
 
 
@@ -169,7 +181,8 @@ def _train_round(ctx: SeedContext, row: RowSpec, state: StateDict, train_records
         epochs=epochs, lr=p.finetune_lr, seed=ctx.seed * 1000 + round_index,
         aug_copies=p.aug_copies if row.augment else 0,
         # joint training mixes by set sizes (one plain pass over everything); replay rows use the profile's ratio
-        core_fraction=None if row.joint else p.core_fraction, freeze_backbone=p.freeze_backbone,
+        core_fraction=None if row.joint else (p.core_fraction if row.core_fraction is None else row.core_fraction),
+        freeze_backbone=p.freeze_backbone,
     )
     return outcome.state, outcome.summary
 

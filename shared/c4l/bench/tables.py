@@ -158,6 +158,35 @@ def markdown_table(profile: BenchProfile, rows: Sequence[RowSpec], table: dict[s
     return lines
 
 
+def is_variant(name: str) -> bool:
+    """A VLM-C4L variant row (τ / core-size ablation or replay-share lever), not a row of the main table."""
+    return name.startswith(("vlm_c4l_", "lever_"))
+
+
+def _val_lines(profile: BenchProfile, rows: Sequence[RowSpec], per_seed: list[dict[str, Any]]) -> list[str]:
+    """Per VLM-C4L variant and round: each val set's AP at the kept epoch and their mean, mean ± std over seeds."""
+    head = ["Row"]
+    for t, s in enumerate(profile.rounds, start=1):
+        head += [f"round {t}: routine val", *(f"round {t}: {x} val" for x in profile.rounds[:t]),
+                 f"round {t}: mean ({s})"]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for row in rows:
+        cells = [row.label]
+        for t in range(1, len(profile.rounds) + 1):
+            picked = []
+            for seed in per_seed:
+                train = seed["rows"][row.name]["rounds"][t]["train"]
+                history = train.get("val_history") or []
+                best = train.get("best_epoch")
+                picked.append(history[best - 1] if history and best else {})
+            for name in ("routine", *profile.rounds[:t]):
+                cells.append(_fmt(mean_std([p.get(name, -1.0) for p in picked])))
+            cells.append(_fmt(mean_std([seed["rows"][row.name]["rounds"][t]["train"]["best_val_mean_ap"]
+                                        for seed in per_seed])))
+        lines.append("| " + " | ".join(cells) + " |")
+    return lines
+
+
 def _forgetting_lines(name: str, label: str, matrix: dict[str, Any]) -> list[str]:
     lines = [f"**{label}** (`{name}`), AP:", "", "| model | " + " | ".join(matrix["columns"]) + " |",
              "|" + "---|" * (len(matrix["columns"]) + 1)]
@@ -194,8 +223,9 @@ def markdown(results: dict[str, Any]) -> str:
     """results.md: provenance, both main tables, forgetting matrices, ablations, targets, timing."""
     profile = BenchProfile(**{**results["profile"], "size": tuple(results["profile"]["size"])})
     rows = [RowSpec(**r) for r in results["rows"]]
-    main = [r for r in rows if not r.name.startswith("vlm_c4l_")]
+    main = [r for r in rows if not is_variant(r.name)]
     ablation = [r for r in rows if r.name == "vlm_c4l" or r.name.startswith("vlm_c4l_")]
+    variants = [r for r in rows if r.name == "vlm_c4l" or is_variant(r.name)]
     summary = results["summary"]
     seeds = ", ".join(str(s) for s in results["seeds"])
     lines = [
@@ -225,6 +255,14 @@ def markdown(results: dict[str, Any]) -> str:
         for view in VIEWS:
             lines += ["", f"## Ablations (τ, initial core size) — {VIEW_TITLES[view]}", ""]
             lines += markdown_table(profile, ablation, summary["tables"][view])
+    if len(variants) > 1:
+        lines += ["", "## Levers on val (the selection metric; choose here, never on the test sets)", ""]
+        lines += _val_lines(profile, variants, results["per_seed"])
+        levers = [r for r in variants if r.name == "vlm_c4l" or r.name.startswith("lever_")]
+        if len(levers) > 1:
+            for view in VIEWS:
+                lines += ["", f"## Levers (replay share per batch) — {VIEW_TITLES[view]}", ""]
+                lines += markdown_table(profile, levers, summary["tables"][view])
     lines += ["", "## Targets (issue 7, item 4; means over seeds)", ""]
     lines += _target_lines(summary["targets"])
     lines += ["", "## Timing (seconds, mean over seeds)", "", "| stage | s |", "|---|---|"]

@@ -57,6 +57,9 @@ def submit(
     core_set_version: int | None = typer.Option(
         None, "--core-set-version", help="core-set version to replay"
     ),
+    val_dataset: list[int] = typer.Option(
+        [], "--val-dataset", help="another dataset whose val split joins model selection (repeatable)"
+    ),
     detector: str | None = typer.Option(None, help="detector architecture (default fcos_tiny)"),
     weights: str | None = typer.Option(None, help="torchvision weights name (downloaded only when named)"),
     name: str | None = typer.Option(None, help="name of the resulting model"),
@@ -112,6 +115,8 @@ def submit(
         "idempotency_key": idempotency_key,
     }
     body.update({k: v for k, v in optional.items() if v is not None})
+    if val_dataset:
+        body["val_dataset_ids"] = val_dataset
     job = _call("POST", "/v1/jobs", json=body)
     if not wait:
         if as_json:

@@ -53,12 +53,15 @@ def start(
     tau: float = typer.Option(0.4, min=0.0, max=0.999),
     n_copies: int = typer.Option(8, min=2, max=12),
     test: list[int] = typer.Option([], "--test-dataset", help="dataset whose test split is also evaluated"),
+    val: list[int] = typer.Option(
+        [], "--val-dataset", help="dataset whose val split joins model selection (the routine set, earlier rounds)"
+    ),
     wait: bool = typer.Option(True, "--wait/--no-wait"),
 ) -> None:
     """Start a round; with --wait (default) follow it live and print what it made."""
     body = {"scenario": scenario, "batch_ids": batch, "base_model_id": base_model, "core_set_id": core_set,
             "hyper": {"epochs": epochs, "lr": lr}, "tau": tau, "n_copies": n_copies,
-            "test_sets": [{"dataset_id": d, "split": "test"} for d in test]}
+            "test_sets": [{"dataset_id": d, "split": "test"} for d in test], "val_dataset_ids": val}
     rnd = _call("POST", "/v1/rounds", json=body)
     out.print(f"round {rnd['id']} (job {rnd['job_id']}) started")
     if wait:

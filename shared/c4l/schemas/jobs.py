@@ -42,6 +42,12 @@ class JobCreate(BaseModel):
     base_model_id: int | None = None
     core_set_version_id: int | None = None
     hyper: TrainHyperParams = Field(default_factory=TrainHyperParams)
+    # model selection over every task seen so far, not only the new one: the kept epoch is the one with the best
+    # mean val AP over the job's own dataset and these (a round passes the routine set and earlier rounds)
+    val_dataset_ids: list[int] = Field(
+        default_factory=list, max_length=32,
+        description="datasets whose val split joins model selection (mean val AP with the job's own dataset)",
+    )
     # smoke jobs only: seconds to run (a trivial task for checking the queue end to end)
     seconds: float = Field(0.2, ge=0, le=3600)
     idempotency_key: str | None = Field(None, max_length=200)

@@ -29,6 +29,10 @@ class RoundCreate(BaseModel):
     n_copies: int = Field(8, ge=2, le=12)
     variant: Literal["image", "box"] = "image"
     budget: dict[str, int] | None = None
+    val_dataset_ids: list[int] = Field(
+        default_factory=list, max_length=32,
+        description="datasets whose val split joins the fine-tune's model selection (routine set, earlier rounds)",
+    )
     test_sets: list[TargetSpec] = Field(default_factory=list,
                                         description="evaluated besides the round's own test split")
     idempotency_key: str | None = Field(None, max_length=200)

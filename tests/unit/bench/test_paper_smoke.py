@@ -11,7 +11,7 @@ from typer.testing import CliRunner
 
 from c4l.bench.paper import run_paper
 from c4l.bench.profiles import PROFILES
-from c4l.bench.rows import MAIN_ROWS, ablation_rows
+from c4l.bench.rows import MAIN_ROWS, ablation_rows, lever_rows
 from c4l.bench.tables import CORNER_COLUMNS, ROUTINE_COLUMNS, VIEWS
 from c4l.cli.main import app
 from c4l.ml.vlm.demo import register_demo_config
@@ -42,15 +42,16 @@ def test_writes_json_markdown_and_plots(run: tuple[Path, dict[str, Any], list[st
     assert on_disk["summary"]["tables"].keys() == results["summary"]["tables"].keys()
     assert on_disk["vlm"]["vlm_id"] == "open_clip/c4l-demo-vit-v1/random-init:seed=0"
     markdown = (out / "results.md").read_text()
-    for row in (*MAIN_ROWS, *ablation_rows(PROFILE)):
+    for row in (*MAIN_ROWS, *ablation_rows(PROFILE), *lever_rows(PROFILE)):
         assert f"| {row.label} |" in markdown
+    assert "## Levers on val" in markdown and "round 2: routine val" in markdown
     for name in ("corner_ap", "forgetting", "sigma", "ablations"):
         assert (out / "plots" / f"{name}.png").stat().st_size > 1000
 
 
 def test_every_row_has_every_column_as_mean_and_std(run: tuple[Path, dict[str, Any], list[str]]) -> None:
     _, results, _ = run
-    names = [r.name for r in (*MAIN_ROWS, *ablation_rows(PROFILE))]
+    names = [r.name for r in (*MAIN_ROWS, *ablation_rows(PROFILE), *lever_rows(PROFILE))]
     assert [r["name"] for r in results["rows"]] == names
     for view in VIEWS:
         table = results["summary"]["tables"][view]
@@ -81,7 +82,7 @@ def test_only_vlm_c4l_updates_its_core_set(run: tuple[Path, dict[str, Any], list
     rows = results["per_seed"][0]["rows"]
     for name, row in rows.items():
         updates = [r for r in row["rounds"] if "core_update" in r]
-        if name.startswith("vlm_c4l"):
+        if name.startswith(("vlm_c4l", "lever_")):
             assert len(updates) == len(PROFILE.rounds)
             assert all(len(u["core_update"]["sigmas"]) == u["train"]["train_samples_per_epoch"]
                        // (1 + PROFILE.aug_copies) for u in updates)
@@ -122,3 +123,13 @@ def test_worker_processes_cannot_take_a_scorer_object(tmp_path: Path) -> None:
     scorer = VlmScorer.random_init(register_demo_config(), seed=0, threads=1)
     with pytest.raises(ValueError, match="jobs > 1"):
         run_paper(PROFILE, [0, 1], tmp_path, tmp_path, jobs=2, scorer=scorer)
+
+
+def test_lever_rows_replay_at_their_own_share(run: tuple[Path, dict[str, Any], list[str]]) -> None:
+    _, results, _ = run
+    seed = results["per_seed"][0]["rows"]
+    for lever in lever_rows(PROFILE):
+        shares = {r["train"]["core_fraction"] for r in seed[lever.name]["rounds"][1:]}
+        assert shares == {lever.core_fraction} != {PROFILE.core_fraction}
+        assert seed[lever.name]["key"] != seed["vlm_c4l"]["key"]
+    assert {r["train"]["core_fraction"] for r in seed["vlm_c4l"]["rounds"][1:]} == {PROFILE.core_fraction}

@@ -14,7 +14,8 @@ from c4l.jobs import create_job
 from c4l.ml.checkpoint import load_weights
 from c4l.ml.data import DetectionRecord
 from trainer.worker.artifacts import insert_model, store_weights
-from trainer.worker.data import coco_boxes, coco_ground_truth
+from trainer.worker.data import TrainingData, coco_boxes, coco_ground_truth
+from trainer.worker.training import _union_by_image, _val_ap
 
 pytestmark = pytest.mark.unit
 
@@ -42,6 +43,29 @@ def test_ground_truth_uses_training_labels_as_category_ids() -> None:
     assert gt["images"] == [{"id": 5, "width": 8, "height": 8}]
     assert gt["annotations"][0]["bbox"] == [1, 2, 3, 4] and gt["annotations"][0]["category_id"] == 2
     assert gt["categories"] == [{"id": 1, "name": "vehicle"}, {"id": 2, "name": "pedestrian"}]
+
+
+def _boxed(image_id: int) -> DetectionRecord:
+    return DetectionRecord(image_id, np.zeros((32, 32, 3), np.uint8), np.array([[4.0, 4, 20, 24]]), np.array([1]))
+
+
+def test_model_selection_averages_the_own_and_extra_val_sets() -> None:
+    own, routine = [_boxed(1), _boxed(2)], [_boxed(2), _boxed(3)]  # image 2 is in both sets
+    data = TrainingData(["vehicle"], train=[], val=own, core=[], split_counts={}, input_size=(32, 32),
+                        sizes={i: (32, 32) for i in (1, 2, 3)}, extra_val={7: routine})
+    assert list(data.selection_sets()) == ["own", "dataset:7"]
+    assert [r.image_id for r in _union_by_image(data.selection_sets())] == [1, 2, 3]  # predicted once each
+    val_ap = _val_ap(data)
+    hit = {"category_id": 1, "bbox": [4.0, 4, 16, 20], "score": 0.9}
+    perfect = val_ap([{**hit, "image_id": i} for i in (1, 2, 3)])
+    assert perfect == pytest.approx(100.0) or perfect == pytest.approx(1.0)
+    # image 3 missed: the routine set scores half as well, the own set stays perfect -> mean of the two
+    half = val_ap([{**hit, "image_id": i} for i in (1, 2)])
+    routine_only = TrainingData(["vehicle"], [], routine, [], {}, (32, 32), sizes=data.sizes)
+    expected = (perfect + _val_ap(routine_only)([{**hit, "image_id": 2}])) / 2
+    assert perfect > half == pytest.approx(expected)
+    no_boxes = TrainingData(["vehicle"], [], [], [], {}, (32, 32))
+    assert _val_ap(no_boxes) is None
 
 
 def test_equal_weights_are_byte_identical_blobs(tmp_path) -> None:
