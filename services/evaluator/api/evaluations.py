@@ -7,9 +7,8 @@ from starlette.concurrency import run_in_threadpool
 
 from c4l.db.engine import transaction
 from c4l.errors import InvalidInputError
-from c4l.jobs import submit
 from c4l.schemas.evaluations import EvaluationCreate, EvaluationRead, GroundTruthRead
-from c4l.web.deps import CeleryDep, RuntimeDep, SessionDep, StoreDep
+from c4l.web.deps import CeleryDep, RuntimeDep, SessionDep, StoreDep, commit_and_submit
 from evaluator.service.evaluations import create_evaluation, list_evaluations, read_evaluation
 from evaluator.service.ground_truths import store_ground_truth
 
@@ -26,11 +25,7 @@ def submit_evaluation(
     response: Response,
 ) -> EvaluationRead:
     evaluation, job, created = create_evaluation(session, request=body, blobs=blobs)
-    session.commit()
-    if created:
-        submit(runtime.sessions, celery, job)
-    else:
-        response.status_code = 200  # same idempotency key: the evaluation that already exists
+    commit_and_submit(session, runtime, celery, job, created, response)
     return read_evaluation(session, evaluation_id=evaluation.id)
 
 

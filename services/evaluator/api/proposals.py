@@ -4,9 +4,8 @@ from __future__ import annotations
 
 from fastapi import APIRouter, Response
 
-from c4l.jobs import submit
 from c4l.schemas.proposals import ProposalCreate, ProposalRead
-from c4l.web.deps import CeleryDep, RuntimeDep, SessionDep
+from c4l.web.deps import CeleryDep, RuntimeDep, SessionDep, commit_and_submit
 from evaluator.service.proposals import create_proposal, read_proposal
 
 router = APIRouter(prefix="/core-proposals", tags=["core sets"])
@@ -17,11 +16,7 @@ def submit_proposal(
     body: ProposalCreate, session: SessionDep, runtime: RuntimeDep, celery: CeleryDep, response: Response
 ) -> ProposalRead:
     proposal, job, created = create_proposal(session, request=body)
-    session.commit()
-    if created:
-        submit(runtime.sessions, celery, job)
-    else:
-        response.status_code = 200
+    commit_and_submit(session, runtime, celery, job, created, response)
     return read_proposal(session, proposal_id=proposal.id)
 
 

@@ -4,9 +4,8 @@ from __future__ import annotations
 
 from fastapi import APIRouter, Query, Response
 
-from c4l.jobs import submit
 from c4l.schemas.rounds import RoundCreate, RoundRead
-from c4l.web.deps import CeleryDep, RuntimeDep, SessionDep
+from c4l.web.deps import CeleryDep, RuntimeDep, SessionDep, commit_and_submit
 from evaluator.service.rounds import create_round, list_rounds, read_round
 
 router = APIRouter(prefix="/rounds", tags=["rounds"])
@@ -17,11 +16,7 @@ def start_round(
     body: RoundCreate, session: SessionDep, runtime: RuntimeDep, celery: CeleryDep, response: Response
 ) -> RoundRead:
     row, job, created = create_round(session, request=body)
-    session.commit()
-    if created:
-        submit(runtime.sessions, celery, job)
-    else:
-        response.status_code = 200
+    commit_and_submit(session, runtime, celery, job, created, response)
     return read_round(session, round_id=row.id)
 
 

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 from fastapi import APIRouter, Query, Response
 
-from c4l.jobs import get_job, request_cancel, submit
+from c4l.jobs import get_job, request_cancel
 from c4l.schemas.jobs import JobCreate, JobRead
-from c4l.web.deps import CeleryDep, RuntimeDep, SessionDep
+from c4l.web.deps import CeleryDep, RuntimeDep, SessionDep, commit_and_submit
 from trainer.service.jobs import create_training_job, list_jobs
 
 router = APIRouter(prefix="/jobs", tags=["jobs"])
@@ -16,11 +16,7 @@ router = APIRouter(prefix="/jobs", tags=["jobs"])
 def submit_job(body: JobCreate, session: SessionDep, runtime: RuntimeDep, celery: CeleryDep,
                response: Response) -> JobRead:
     job, created = create_training_job(session, request=body)
-    session.commit()
-    if created:
-        submit(runtime.sessions, celery, job)
-    else:
-        response.status_code = 200  # same idempotency key: the job that already exists
+    commit_and_submit(session, runtime, celery, job, created, response)
     session.refresh(job)
     return JobRead.model_validate(job)
 

@@ -6,10 +6,12 @@ from collections.abc import Iterator
 from typing import Annotated
 
 from celery import Celery
-from fastapi import Depends, Request
+from fastapi import Depends, Request, Response
 from sqlalchemy.orm import Session
 
 from c4l.blobs import BlobStore
+from c4l.db.models import Job
+from c4l.jobs import submit
 from c4l.runtime import Runtime
 from c4l.settings import ServiceSettings
 
@@ -42,3 +44,14 @@ def _celery(runtime: RuntimeDep) -> Celery:
 
 StoreDep = Annotated[BlobStore, Depends(_blobs)]
 CeleryDep = Annotated[Celery, Depends(_celery)]
+
+
+def commit_and_submit(
+    session: Session, runtime: Runtime, celery: Celery, job: Job, created: bool, response: Response
+) -> None:
+    """Commit a POST's rows, then queue its job; an idempotent replay queues nothing and answers 200."""
+    session.commit()  # first: a worker must find the job's row when the message arrives
+    if created:
+        submit(runtime.sessions, celery, job)
+    else:
+        response.status_code = 200  # same idempotency key: what already exists
