@@ -17,7 +17,7 @@ import torch
 from sqlalchemy import select
 from typer.testing import CliRunner
 
-from c4l.db.models import DatasetItem, Image, Scenario
+from c4l.db.models import Batch, DatasetItem, Image, Scenario
 from c4l.ml.detectors import build_detector
 from c4l.ml.engine import TrainConfig, fit, seed_everything
 from c4l.ml.metrics import STAT_KEYS
@@ -280,6 +280,35 @@ def test_bad_input_is_named(world) -> None:
             "detail": "core set 9999 not found",
             "code": "not_found",
         }
+
+
+def test_a_round_names_what_it_cannot_find_and_creates_nothing(world) -> None:
+    base = world["url"]
+    runtime: Runtime = world["runtime"]
+    with runtime.sessions() as session:
+        batch = Batch(name="round-bad-input", status="done")
+        session.add(batch)
+        session.commit()
+        batch_id = batch.id
+    with httpx.Client(timeout=30) as client:
+        core = client.post(f"{base}/v1/core-sets", json={
+            "name": "round-bad-input", "dataset_id": world["routine"], "split": "train", "strategy": "random",
+            "size": 4, "seed": 0})
+        assert core.status_code == 201, core.text
+        good = {"scenario": "fog", "batch_ids": [batch_id], "base_model_id": world["root"],
+                "core_set_id": core.json()["id"]}
+        cases = [
+            ({**good, "scenario": "hail"}, 404, "scenario hail not found"),
+            ({**good, "batch_ids": [9999]}, 404, "batch 9999 not found"),
+            ({**good, "base_model_id": 9999}, 404, "model 9999 not found"),
+            ({**good, "base_model_id": world["untrained"]}, 422, "base_model_id: model"),
+            ({**good, "core_set_id": 9999}, 404, "core set 9999 not found"),
+            ({**good, "val_dataset_ids": [world["routine"], 9999]}, 404, "dataset 9999 not found"),
+        ]
+        for body, code, detail in cases:
+            response = client.post(f"{base}/v1/rounds", json=body)
+            assert response.status_code == code and detail in response.json()["detail"], (body, response.text)
+        assert client.get(f"{base}/v1/rounds").json() == []
 
 
 def test_an_uploaded_ground_truth_is_an_evaluation_target(world) -> None:

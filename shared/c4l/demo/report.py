@@ -81,14 +81,15 @@ def _ap_per_round(results: dict[str, Any]):  # type: ignore[no-untyped-def]
     matrix = results["forgetting_matrix"]
 
     def draw(plt):  # type: ignore[no-untyped-def]
-        fig, ax = plt.subplots(figsize=(7, 3.5))
+        fig, ax = plt.subplots(figsize=(8.5, 3.5))
         for j, column in enumerate(matrix["columns"]):
             ys = [row[j] if row[j] is not None else np.nan for row in matrix["values"]]
             ax.plot(range(len(ys)), [100 * y for y in ys], marker="o", label=column["label"] or column["target"])
         ax.set_xticks(range(len(matrix["rows"])), matrix["rows"])
         ax.set_ylabel("AP ×100")
         ax.set_title("AP per test set after each round")
-        ax.legend(fontsize=7)
+        ax.legend(fontsize=7, loc="center left", bbox_to_anchor=(1.01, 0.5))  # beside the lines, never on them
+        fig.tight_layout()
         return fig
 
     return draw
