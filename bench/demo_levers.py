@@ -26,11 +26,14 @@ from c4l.stack import Stack
 
 # name -> (hyper overrides, whether model selection also averages the routine and earlier rounds' val splits)
 VARIANTS: dict[str, tuple[dict[str, Any], bool]] = {
-    "own_val": ({}, False),  # selection on the new scenario's val split only (DESIGN.md's literal reading)
-    "default": ({}, True),  # what `c4l demo` runs: selection over every task seen
-    "replay0.5": ({"core_fraction": 0.5}, True),
-    "replay0.5_lr5e-4": ({"core_fraction": 0.5, "lr": 5e-4}, True),
-    "frozen": ({"freeze_backbone": True}, True),
+    # measured first (docs/demo.md), from the profile as it was then: lr 1e-3, replay by set sizes (~20% core)
+    "own_val": ({"lr": 1e-3, "core_fraction": None}, False),  # selection on the new scenario's val split only
+    "all_val": ({"lr": 1e-3, "core_fraction": None}, True),  # selection over every task seen
+    "replay0.5": ({"lr": 1e-3, "core_fraction": 0.5}, True),
+    "replay0.5_lr5e-4": ({"lr": 5e-4, "core_fraction": 0.5}, True),  # the winner on val: now the profile's
+    "frozen": ({"lr": 1e-3, "core_fraction": None, "freeze_backbone": True}, True),
+    # from the profile as it is now (lr 5e-4, replay 0.5)
+    "replay0.75": ({"core_fraction": 0.75}, True),
 }
 
 
@@ -60,7 +63,8 @@ def run_variant(client: SuiteClient, name: str, state: dict[str, Any], profile_n
     externals = [{"gt_sha256": state[f"external_{s}_gt"], "scenario": s, "label": f"external {s}"}
                  for s in profile.rounds]
     hyper = {"epochs": profile.finetune_epochs, "batch_size": profile.batch_size, "lr": profile.finetune_lr,
-             "seed": profile.seed, "freeze_backbone": profile.freeze_backbone, **overrides}
+             "seed": profile.seed, "freeze_backbone": profile.freeze_backbone,
+             "core_fraction": profile.core_fraction, **overrides}
     parent, datasets, rounds = state["base_model"], [], []
     for index, scenario in enumerate(profile.rounds, start=1):
         body = {"scenario": scenario, "batch_ids": [state["pool_batch"]], "base_model_id": parent,

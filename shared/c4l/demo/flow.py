@@ -115,8 +115,8 @@ def run_demo(stack: Stack, profile: DemoProfile, data_dir: Path, console: Consol
         body = {
             "scenario": scenario, "batch_ids": [pool_batch], "base_model_id": parent, "core_set_id": core,
             "seed": profile.seed, "tau": profile.tau, "n_copies": profile.n_copies,
-            "hyper": runner.hyper(epochs=profile.finetune_epochs, lr=profile.finetune_lr,
-                                  freeze=profile.freeze_backbone),
+            "hyper": {**runner.hyper(epochs=profile.finetune_epochs, lr=profile.finetune_lr,
+                                     freeze=profile.freeze_backbone), "core_fraction": profile.core_fraction},
             # model selection over every task so far: the routine val split and each earlier round's val split
             "val_dataset_ids": [routine["id"], *(t["dataset_id"] for t in scenario_tests.values())],
             "test_sets": [routine_test, *scenario_tests.values(), *externals.values()],

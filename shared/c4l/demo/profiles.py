@@ -22,7 +22,9 @@ class DemoProfile:
     tau: float = 0.4
     n_copies: int = 8
     lr: float = 2e-3
-    finetune_lr: float = 1e-3
+    # fine-tuning: chosen on the val splits with bench/demo_levers.py (docs/demo.md), never on a test set
+    finetune_lr: float = 5e-4
+    core_fraction: float | None = 0.5  # share of every fine-tune batch replayed from the core set
     freeze_backbone: bool = False
     seed: int = 0
     # extraction threshold for the rounds; None = each scenario's own (0.5). Only the toy profile sets it:
