@@ -35,8 +35,10 @@ def paper(
     threads: int = typer.Option(
         min(2, os.cpu_count() or 1), "--threads", min=1, help="Torch threads (use 1 on a busy machine)."
     ),
-    jobs: int = typer.Option(
-        1, "--jobs", min=1, help="Run seeds in N worker processes of 1 torch thread each (2 on a free 2-core box)."
+    jobs: int | None = typer.Option(
+        None, "--jobs", min=1,
+        help="Run seeds in N worker processes of 1 torch thread each [one per seed: 3 seeds on 2 cores took "
+        "38 min, docs/benchmark.md]; 1 runs them one after another with --threads.",
     ),
     plots: bool = typer.Option(True, "--plots/--no-plots", help="Write PNG plots."),
 ) -> None:
@@ -51,7 +53,7 @@ def paper(
     writable_dir(target)
     writable_dir(data_dir)
     results = run_paper(PROFILES[profile], seed_list, target, data_dir, ablations=ablations, threads=threads,
-                        jobs=jobs, plots=plots)
+                        jobs=len(seed_list) if jobs is None else jobs, plots=plots)
     summary = results["summary"]["targets"]
     written = [target / "results.json", target / "results.md", *([target / "plots"] if plots else [])]
     typer.echo("wrote " + ", ".join(str(p) for p in written))

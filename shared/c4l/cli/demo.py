@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import sys
 import time
 from pathlib import Path
@@ -50,7 +51,10 @@ def demo(
     if stale:
         console.print(f"note: a previous run (pid {stale}) was killed; reusing what it finished")
     started = time.monotonic()
-    stack = Stack(data_dir=data_dir, ports=ports)
+    # the demo's stages run one at a time, so the busy worker may use every core (the default is one thread
+    # per worker so that many workers share a machine); an explicit C4L_TORCH_THREADS wins
+    threads = os.environ.get("C4L_TORCH_THREADS") or str(max(1, min(4, os.cpu_count() or 1)))
+    stack = Stack(data_dir=data_dir, ports=ports, env={"C4L_TORCH_THREADS": threads})
     try:
         results_path, report_path = run_demo(stack, PROFILES[name], data_dir, console, out)
     except StackError as exc:
