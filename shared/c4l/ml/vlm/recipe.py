@@ -19,10 +19,10 @@ WEIGHTS_FILE = "model.safetensors"
 CARD_FILE = "card.json"
 CARD_FORMAT = "c4l-demo-vlm/1"
 TARGET_SCENARIOS = ("fog", "light_pollution")
-# The recipe measured in docs/vlm.md: many images seen few times, since longer training on fewer images
-# fits the captions' object counts and blurs fog / glare (measured: fog recall fell from 0.90 to 0.76).
-DEFAULT_N_IMAGES = 3600
-DEFAULT_EPOCHS = 8
+# What `c4l demo` and `c4l bench paper` train and docs/vlm.md measures (31 s on 2 cores; fog P 0.99 / R 0.93,
+# light pollution P 1.00 / R 0.91 on 600 fresh images).
+DEFAULT_N_IMAGES = 900
+DEFAULT_EPOCHS = 12
 DEFAULT_EVAL_N = 600
 
 
