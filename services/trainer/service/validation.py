@@ -87,12 +87,7 @@ def _check_dataset(session: Session, dataset_id: int, *, augment: bool) -> Datas
     dataset = session.get(Dataset, dataset_id)
     if dataset is None:
         raise not_found("dataset", dataset_id)
-    n_train = session.scalar(
-        select(func.count())
-        .select_from(DatasetItem)
-        .where(DatasetItem.dataset_id == dataset_id, DatasetItem.split == "train")
-    )
-    if not n_train:
+    if not _split_size(session, dataset_id, "train"):
         raise InvalidInputError(f"dataset_id: dataset {dataset_id} has no training images")
     if not dataset.categories:
         raise InvalidInputError(f"dataset_id: dataset {dataset_id} has no categories to train on")
@@ -116,13 +111,17 @@ def _check_val_datasets(session: Session, request: JobCreate) -> None:
         seen.add(dataset_id)
         if session.get(Dataset, dataset_id) is None:
             raise not_found("dataset", dataset_id)
-        n_val = session.scalar(
-            select(func.count())
-            .select_from(DatasetItem)
-            .where(DatasetItem.dataset_id == dataset_id, DatasetItem.split == "val")
-        )
-        if not n_val:
+        if not _split_size(session, dataset_id, "val"):
             raise InvalidInputError(f"{field}: dataset {dataset_id} has no val images to select on")
+
+
+def _split_size(session: Session, dataset_id: int, split: str) -> int:
+    """How many images a dataset version has in one split."""
+    return session.scalar(
+        select(func.count())
+        .select_from(DatasetItem)
+        .where(DatasetItem.dataset_id == dataset_id, DatasetItem.split == split)
+    ) or 0
 
 
 def _check_classes_fit(dataset: Dataset, base: DetectorModel) -> None:
