@@ -14,7 +14,7 @@ import numpy as np
 
 from c4l.ml.data import DetectionRecord
 from c4l.ml.synth import CATEGORIES, generate
-from c4l.ml.synth.captions import severity
+from c4l.ml.synth.captions import SEVERITY_MEASURE, severity
 from c4l.paper.profiles import (
     EXTERNAL_SEED_OFFSET,
     POOL_SEED_OFFSET,
@@ -38,7 +38,7 @@ class SynthSet:
     labels: list[np.ndarray]
     domains: list[str]
     ids: np.ndarray
-    # per image: how strongly it shows its corner case (fog beta, glare strength; NaN for other domains)
+    # per image: how strongly it shows its corner case (fog beta, glare lift; NaN for other domains)
     severity: np.ndarray | None = None
 
     def __len__(self) -> int:
@@ -74,7 +74,8 @@ class SynthSet:
             "boxes": np.concatenate(self.boxes) if len(self.boxes) else np.zeros((0, 4), np.float32),
             "labels": np.concatenate(self.labels) if len(self.labels) else np.zeros(0, np.int64),
             "domains": np.asarray(self.domains, dtype=str), "name": np.asarray(self.name),
-            **({} if self.severity is None else {"severity": self.severity}),
+            **({} if self.severity is None else {"severity": self.severity,
+                                                 "severity_measure": np.asarray(SEVERITY_MEASURE)}),
         }
         fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".npz")
         os.close(fd)
@@ -96,7 +97,9 @@ class SynthSet:
                 boxes=[boxes[a:b] for a, b in zip(offsets[:-1], offsets[1:], strict=True)],
                 labels=[labels[a:b] for a, b in zip(offsets[:-1], offsets[1:], strict=True)],
                 domains=[str(d) for d in data["domains"]],
-                severity=data["severity"] if "severity" in data.files else None,
+                # a severity measured another way (glare strength, before the glare lift) reads as none
+                severity=data["severity"] if "severity_measure" in data.files
+                and str(data["severity_measure"]) == SEVERITY_MEASURE else None,
             )
 
 
@@ -167,7 +170,7 @@ def seed_data(profile: BenchProfile, seed: int, cache_dir: Path) -> SeedData:
     names = ["routine_train", "routine_val", "routine_test", "pool", *(f"external_{s}" for s in profile.rounds)]
     sets = {n: SynthSet.load(folder / f"{n}.npz") for n in names} if all(
         (folder / f"{n}.npz").is_file() for n in names) else {}
-    # a cache written before per-image severity is rendered again (same pixels, severity added)
+    # a cache written before per-image severity (or its current measure) is rendered again: same pixels
     if not sets or any(v.severity is None for v in sets.values()):
         folder.mkdir(parents=True, exist_ok=True)
         routine = _render("routine", "clear", profile.n_routine, ROUTINE_SEED_OFFSET + seed, profile,

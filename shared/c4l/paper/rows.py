@@ -14,6 +14,7 @@ import numpy as np
 from c4l.ml.coreset import Member, accept_proposal, select_initial
 from c4l.ml.data import DetectionRecord, to_tensor_image
 from c4l.ml.retention import retention_recipe
+from c4l.ml.synth.captions import SEVERITY_MEASURE
 from c4l.ml.tta import default_copies
 from c4l.ml.uncertainty import score_uncertainty
 from c4l.paper.data import SeedData
@@ -166,7 +167,9 @@ def row_key(ctx: SeedContext, row: RowSpec) -> str:
         does["core_fraction"] = row.core_fraction  # only a real override changes the key
     # the base key names the detector; its own fine-tune optimiser settings join only when it has any
     optimiser = optimiser_defaults(ctx.profile, finetune=True)
-    return digest("row", does, profile, ctx.seed, ctx.base_key, ctx.vlm_id, *([optimiser] if optimiser else []))
+    # a row's evaluations hold AP per severity tercile: severity measured another way is another result
+    return digest("row", does, profile, ctx.seed, ctx.base_key, ctx.vlm_id, SEVERITY_MEASURE,
+                  *([optimiser] if optimiser else []))
 
 
 def _core_update(ctx: SeedContext, state: StateDict, train_records: list[DetectionRecord], scenario: str,

@@ -127,10 +127,12 @@ TEMPLATES: dict[str, tuple[str, ...]] = {
     ),
 }
 
-# Degrees of a corner case, weakest first, with the severity edges between them. Fog severity is the
-# extinction beta (1/m), drawn log-uniform in [0.01, 0.12]; the edges are its log-terciles (visibility ~130 m
-# and ~57 m). Glare severity is `glare_strength` (the stray light of the brightest source through the lens),
-# with edges at the terciles of what LightPollutionParams draws.
+# Degrees of a corner case, weakest first, with the severity edges between them. Fog: extinction beta (1/m),
+# drawn log-uniform in [0.01, 0.12]; the edges are its log-terciles (visibility ~130 m and ~57 m). Glare
+# captions follow `glare_strength` (the stray light of the brightest source through the lens), edges at the
+# terciles of what LightPollutionParams draws. Glare *severity* is the glare lift instead (what the stray light
+# adds to the displayed frame, meta.json's "glare_lift"): captions keyed to the lift were tried and cost
+# recall (docs/vlm.md, "Graded confidence").
 FOG_DEGREES = ("light", "moderate", "dense")
 FOG_EDGES = (0.0229, 0.0524)
 GLARE_DEGREES = ("faint", "strong", "blinding")
@@ -163,7 +165,7 @@ def content(objects: list[SceneObject], rng: np.random.Generator) -> str:
 
 
 def caption_set(key: str, objects: list[SceneObject], rng: np.random.Generator) -> list[str]:
-    """1-3 distinct captions from template family `key` (a domain, or fog_dense / fog_light / sun_glare)."""
+    """1-3 distinct captions from template family `key` (a domain, or a degree of one: fog_dense, glare_faint)."""
     templates = TEMPLATES[key]
     k = int(rng.integers(1, 4))
     chosen = rng.choice(len(templates), size=min(k, len(templates)), replace=False)
@@ -177,24 +179,27 @@ def glare_strength(params: Any) -> float:
 
     Night: the brighter of lamp and headlight emission. A low sun: the veil x SUN_EMISSION (the sun's own
     emission varies only 4x, and meta.json's "sun" is its position). Reads LightPollutionParams or the
-    image's meta.json dict; the halo, streaks and ghosts all scale with it.
+    image's meta.json dict. It picks the caption's degree; how strongly the glare shows is `severity`.
     """
     get = params.get if isinstance(params, Mapping) else lambda key: getattr(params, key)
     source = SUN_EMISSION if get("sun_glare") else max(get("lamp_emission"), get("headlight_emission"))
     return math.log10(max(float(get("veil")) * float(source), 1e-12))
 
 
-def severity(domain: str, params: Any) -> float | None:
-    """How strongly an image shows its corner case: fog beta, glare strength; None for other domains.
+# names how `severity` measures, so a cache of severities taken another way is recognised (c4l.paper.data)
+SEVERITY_MEASURE = "fog:beta;light_pollution:glare_lift"
 
-    `params` is the domain's parameters or the image's meta.json record (which holds the same names).
+
+def severity(domain: str, record: Any) -> float | None:
+    """How strongly an image shows its corner case: fog beta, glare lift; None for other domains.
+
+    `record` is the image's meta.json record (or the shading's meta: the parameters' names and the shader's
+    measurements); a fog record may also be its FogParams. None where the record lacks the value (a meta.json
+    written before the glare lift existed).
     """
-    get = params.get if isinstance(params, Mapping) else lambda key: getattr(params, key, None)
-    if domain == "fog":
-        return float(get("beta"))
-    if domain == "light_pollution":
-        return glare_strength(params)
-    return None
+    get = record.get if isinstance(record, Mapping) else lambda key: getattr(record, key, None)
+    value = get("beta") if domain == "fog" else get("glare_lift") if domain == "light_pollution" else None
+    return None if value is None else float(value)
 
 
 def degree(value: float, edges: tuple[float, ...], names: tuple[str, ...]) -> str:

@@ -1,4 +1,4 @@
-"""Captions name the degree of a corner case, chosen from the image's own severity parameter."""
+"""Captions name the degree of a corner case (fog beta, glare strength); severity is what the image shows."""
 
 from __future__ import annotations
 
@@ -58,6 +58,24 @@ def test_thicker_fog_never_gets_a_weaker_degree() -> None:
     assert FOG_EDGES[0] < FOG_EDGES[1]
 
 
+def _shaded_lift(params: domains.LightPollutionParams) -> float:
+    from c4l.ml.synth import rasterize, sample_scene
+
+    scene = sample_scene(np.random.default_rng(3), size=(320, 192))
+    _, extra = domains.shade("light_pollution", rasterize(scene), scene, params, np.random.default_rng(4))
+    return extra["glare_lift"]
+
+
+def test_glare_lift_is_what_the_stray_light_adds_to_the_displayed_frame() -> None:
+    radiance = np.full((48, 80, 3), 0.05, np.float32)
+    assert domains.glare_lift(radiance, np.zeros_like(radiance), 1.0) == 0.0
+    halo = np.full_like(radiance, 0.1)
+    assert domains.glare_lift(radiance, halo, 1.0) == pytest.approx(0.1, abs=1 / 255)
+    # the same scene and sources through a lens that scatters more: more of the frame washed out
+    weak, strong = (_shaded_lift(_glare(sun_glare=False, veil=v)) for v in (0.02, 0.05))
+    assert 0.0 < weak < strong
+
+
 def test_glare_degree_follows_the_stray_light_of_the_brightest_source() -> None:
     faint = _glare(sun_glare=False, veil=0.02, lamp_emission=3000.0, headlight_emission=3000.0)
     blinding = _glare(sun_glare=False, veil=0.05, lamp_emission=3000.0, headlight_emission=30000.0)
@@ -70,12 +88,22 @@ def test_glare_degree_follows_the_stray_light_of_the_brightest_source() -> None:
     assert len(GLARE_DEGREES) == 3
 
 
-def test_severity_reads_params_and_meta_json_alike() -> None:
-    params = _glare(sun_glare=False, veil=0.03, lamp_emission=5000.0, headlight_emission=1000.0)
-    meta = domains.params_meta(params)
-    assert severity("light_pollution", meta) == pytest.approx(severity("light_pollution", params), abs=1e-4)
-    assert severity("light_pollution", params) == pytest.approx(np.log10(0.03 * 5000.0))
+def test_a_rendered_glare_frame_carries_its_lift_as_its_severity() -> None:
+    from c4l.ml.synth import generate
+
+    lifts = []
+    for sample in generate("light_pollution", 24, 5, size=(160, 96)):
+        lift = severity("light_pollution", sample.meta)
+        assert lift == sample.meta["glare_lift"] and 0.0 <= lift <= 1.0
+        lifts.append(lift)
+    assert len(set(lifts)) > 12  # a measurement of each frame, not a constant
+
+
+def test_severity_reads_meta_json_and_params_alike() -> None:
+    assert severity("light_pollution", {"glare_lift": 0.12, "veil": 0.03}) == pytest.approx(0.12)
+    assert severity("light_pollution", domains.params_meta(_glare())) is None  # written before the lift existed
     assert severity("fog", domains.params_meta(_fog(0.05))) == pytest.approx(0.05)
+    assert severity("fog", _fog(0.05)) == pytest.approx(0.05)
     assert severity("rain", {}) is None
 
 
