@@ -137,7 +137,7 @@ async function datasets() {
     `${severityTable(detail.severity_statistics)}</div>`);
 }
 
-// how strongly the corner case shows per split (the images' "severity" attribute: fog β, glare strength)
+// how strongly the corner case shows per split (the images' "severity" attribute: fog β, glare lift)
 function severityTable(stats) {
   if (!stats) return "";
   const splits = SPLITS.map((s) => {

@@ -223,7 +223,7 @@ def _print_dataset(dataset: DatasetRead) -> None:
         out.print(f"  augmentation: {', '.join(augmentation.get('transforms', []))} x{augmentation.get('copies')}")
     if dataset.statistics:
         _print_split_statistics(dataset.statistics, "confidence", "C")
-    if dataset.severity_statistics:  # how strongly the corner case shows (fog beta, glare strength), per split
+    if dataset.severity_statistics:  # how strongly the corner case shows (fog beta, glare lift), per split
         _print_split_statistics(dataset.severity_statistics, "severity", "severity")
 
 

@@ -113,7 +113,7 @@ class Extraction:
 
 
     def _severity_balance(self, pool: SynthSet, partition: str) -> dict[str, Any]:
-        """Severity (fog beta / glare strength) per split of the picks that have one, and KS between splits."""
+        """Severity (fog beta / glare lift) per split of the picks that have one, and KS between splits."""
         if pool.severity is None:
             return {}
         values = pool.severity[self.picked]

@@ -104,7 +104,7 @@ class SeedContext:
         self._by_id: dict[int, DetectionRecord] = {}
         for part in (self.data.routine_train, self.data.pool):
             self._by_id.update({r.image_id: r for r in part.records()})
-        # fog beta / glare strength of every corner image, for AP per severity tercile (c4l.ml.strata)
+        # fog beta / glare lift of every corner image, for AP per severity tercile (c4l.ml.strata)
         self.severity: dict[int, float] = self.data.pool.severity_by_id()
         for external in self.data.external.values():
             self.severity.update(external.severity_by_id())

@@ -221,7 +221,7 @@ def retention_table(profile: BenchProfile, rows: Sequence[RowSpec], per_seed: li
 
 
 def tercile_table(profile: BenchProfile, rows: Sequence[RowSpec], per_seed: list[dict[str, Any]]) -> dict:
-    """Final AP per severity tercile (low / mid / high fog beta or glare strength) of every corner test set."""
+    """Final AP per severity tercile (low / mid / high fog beta or glare lift) of every corner test set."""
     table: dict[str, dict[str, Any]] = {}
     for row in rows:
         cells: dict[str, Any] = {}
@@ -441,7 +441,7 @@ def markdown(results: dict[str, Any]) -> str:
         lines += markdown_table(profile, main, summary["tables"][view])
     if summary.get("severity_terciles"):
         for view in VIEWS:
-            lines += ["", f"## AP per severity tercile (fog β, glare strength; low = mildest) — {VIEW_TITLES[view]}",
+            lines += ["", f"## AP per severity tercile (fog β, glare lift; low = mildest) — {VIEW_TITLES[view]}",
                       ""]
             lines += tercile_lines(profile, main, summary["severity_terciles"], view)
     lines += ["", "## Forgetting matrices (AP after each round on every test set)", ""]

@@ -68,7 +68,7 @@ def evaluate(
 ) -> dict[str, dict[str, Any]]:
     """COCO AP/AR (percent) of the model on every named test set.
 
-    With `severity` (image id → fog beta / glare strength), a set whose every image has one also gets
+    With `severity` (image id → fog beta / glare lift), a set whose every image has one also gets
     "terciles": AP and AP50 (percent) per severity tercile (c4l.ml.strata.ap_by_tercile).
     """
     out: dict[str, dict[str, Any]] = {}

@@ -56,7 +56,7 @@ def coco_entries(sample: SynthSample, image_id: int, first_annotation_id: int) -
     """COCO image record and annotations (bbox xywh of the visible extent, area = w * h, iscrowd 0).
 
     Each annotation also carries `visibility` (contrast and saturated fraction, see c4l.ml.synth.visibility),
-    and a fog or glare image its `severity` (fog beta, glare strength: captions.severity of its meta); COCO
+    and a fog or glare image its `severity` (fog beta, glare lift: captions.severity of its meta); COCO
     readers ignore keys they do not know.
     """
     h, w = sample.image.shape[:2]

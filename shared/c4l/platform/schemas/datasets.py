@@ -57,7 +57,7 @@ class DatasetRead(DatasetSummary):
     categories: list[dict[str, Any]]
     # per split: count, mean, min, q1, median, q3, max of C; KS statistic and p-value per split pair
     statistics: dict[str, Any] | None
-    # the same per split and pair for the images' "severity" attribute (fog beta, glare strength), over the images
+    # the same per split and pair for the images' "severity" attribute (fog beta, glare lift), over the images
     # that carry a finite one; null when none does
     severity_statistics: dict[str, Any] | None = None
     # images above the threshold left out so that each image is in one scenario's family: reason -> count
