@@ -9,7 +9,7 @@ from sqlalchemy import delete, select
 from sqlalchemy.orm import Session
 
 from c4l.platform.db.base import utcnow
-from c4l.platform.db.bulk import copy_values, insert_missing, upsert_values
+from c4l.platform.db.bulk import copy_columns, insert_missing, upsert_values
 from c4l.platform.db.models import ImageScore, Vlm
 
 COLUMNS = ("scenario_id", "vlm_key", "image_id", "confidence")
@@ -38,7 +38,9 @@ def replace_scores(session: Session, *, scenario_id: int, vlm_key: int, image_id
                    confidences: np.ndarray) -> None:
     """Make these the only scores of (scenario, VLM): one key range deleted, the pool's rows bulk-inserted."""
     session.execute(delete(ImageScore).where(ImageScore.scenario_id == scenario_id, ImageScore.vlm_key == vlm_key))
-    copy_values(session, ImageScore, COLUMNS, _rows(scenario_id, vlm_key, image_ids, confidences))
+    ids = np.asarray(image_ids)
+    copy_columns(session, ImageScore, COLUMNS, [np.full(len(ids), scenario_id), np.full(len(ids), vlm_key), ids,
+                                                np.asarray(confidences, dtype=np.float64)])
 
 
 def upsert_scores(session: Session, *, scenario_id: int, vlm_key: int, image_ids: Sequence[int] | np.ndarray,

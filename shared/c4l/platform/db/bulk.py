@@ -5,6 +5,7 @@ from __future__ import annotations
 from collections.abc import Iterable, Iterator, Sequence
 from typing import Any, TypeVar
 
+import numpy as np
 from sqlalchemy import Row, Select, insert
 from sqlalchemy.dialects import postgresql, sqlite
 from sqlalchemy.orm import InstrumentedAttribute, Session
@@ -134,3 +135,40 @@ def copy_values(session: Session, model: type, columns: Sequence[str], values: I
         return
     sql = f"INSERT INTO {table.name} ({', '.join(columns)}) VALUES ({', '.join(['?'] * len(columns))})"
     connection.exec_driver_sql(sql, list(values))
+
+
+# Postgres binary COPY: the big-endian field of each column type `copy_columns` takes, by its compiled name
+_BINARY_FIELD = {"SMALLINT": ">i2", "INTEGER": ">i4", "BIGINT": ">i8", "REAL": ">f4", "DOUBLE PRECISION": ">f8"}
+_BINARY_HEADER = b"PGCOPY\n\xff\r\n\x00" + bytes(8)  # signature, flags 0, no header extension
+_BINARY_TRAILER = b"\xff\xff"
+
+
+def copy_columns(session: Session, model: type, columns: Sequence[str], arrays: Sequence[np.ndarray]) -> None:
+    """Plain insert of equal-length numeric arrays, one per column: Postgres binary COPY, SQLite one executemany.
+
+    The binary stream is one numpy record array (per row: field count, then a length and a big-endian value per
+    column), so a 100k-row write spends no Python per row; text COPY fed row by row took 0.3 s of a 100k
+    re-score here. Every value must be non-null and the columns of a type in `_BINARY_FIELD`.
+    """
+    table = model.__table__  # type: ignore[attr-defined]
+    connection = session.connection()
+    if len(columns) != len(arrays) or len({len(a) for a in arrays}) > 1:
+        raise ValueError("copy_columns needs one array per column, all of the same length")
+    if connection.dialect.name != "postgresql":
+        copy_values(session, model, columns, zip(*(np.asarray(a).tolist() for a in arrays), strict=True))
+        return
+    fields: list[tuple[str, str]] = [("n_fields", ">i2")]
+    for name in columns:
+        type_name = table.c[name].type.compile(dialect=connection.dialect)
+        if type_name not in _BINARY_FIELD:
+            raise TypeError(f"copy_columns cannot write {table.name}.{name} ({type_name}) in binary")
+        fields += [(f"{name}.length", ">i4"), (name, _BINARY_FIELD[type_name])]
+    records = np.empty(len(arrays[0]) if arrays else 0, dtype=fields)
+    records["n_fields"] = len(columns)
+    for name, values in zip(columns, arrays, strict=True):
+        records[f"{name}.length"] = records.dtype[name].itemsize
+        records[name] = values
+    driver = connection.connection.driver_connection
+    sql = f"COPY {table.name} ({', '.join(columns)}) FROM STDIN (FORMAT BINARY)"
+    with driver.cursor() as cursor, cursor.copy(sql) as copy:
+        copy.write(_BINARY_HEADER + records.tobytes() + _BINARY_TRAILER)

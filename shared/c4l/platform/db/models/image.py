@@ -47,14 +47,21 @@ class ImageEmbedding(Base):
 
 
 class ImageScore(Base):
-    """C_s of one image under one VLM; a re-score replaces a (scenario, VLM)'s rows, one key range of the table."""
+    """C_s of one image under one VLM; a re-score replaces a (scenario, VLM)'s rows, one key range of the table.
+
+    No foreign keys: the rows are derived (a re-score rebuilds them from the stored pool) and are written only
+    for image ids read from `image_embeddings` (whose image_id is one), a scenario the job has just read and a
+    `vlms` key it has just made; nothing deletes images, scenarios or VLMs, and every reader joins to them.
+    Postgres checks a foreign key per inserted row: with three, writing a 100k re-score took 2.3-4.0 s here,
+    without them 0.5-0.6 s (DESIGN-NOTES.md, "Scores keyed by integers").
+    """
 
     __tablename__ = "image_scores"
     # no rowid on SQLite: the rows live in the primary key's b-tree, one index less to write per score
     __table_args__ = ({"sqlite_with_rowid": False},)
 
-    scenario_id: Mapped[int] = mapped_column(ForeignKey("scenarios.id", ondelete="CASCADE"), primary_key=True)
-    vlm_key: Mapped[int] = mapped_column(ForeignKey("vlms.id", ondelete="CASCADE"), primary_key=True)
-    image_id: Mapped[int] = mapped_column(ForeignKey("images.id", ondelete="CASCADE"), primary_key=True, index=True)
+    scenario_id: Mapped[int] = mapped_column(primary_key=True)
+    vlm_key: Mapped[int] = mapped_column(primary_key=True)
+    image_id: Mapped[int] = mapped_column(primary_key=True, index=True)
     # a double as before: Postgres hands a real back as its shortest decimal, no longer the float32 computed
     confidence: Mapped[float]

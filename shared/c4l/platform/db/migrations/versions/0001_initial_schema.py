@@ -254,15 +254,6 @@ def upgrade() -> None:
         sa.Column("vlm_key", sa.Integer(), nullable=False),
         sa.Column("image_id", sa.Integer(), nullable=False),
         sa.Column("confidence", sa.Double(), nullable=False),
-        sa.ForeignKeyConstraint(
-            ["image_id"], ["images.id"], name=op.f("fk_image_scores_image_id_images"), ondelete="CASCADE"
-        ),
-        sa.ForeignKeyConstraint(
-            ["scenario_id"], ["scenarios.id"], name=op.f("fk_image_scores_scenario_id_scenarios"), ondelete="CASCADE"
-        ),
-        sa.ForeignKeyConstraint(
-            ["vlm_key"], ["vlms.id"], name=op.f("fk_image_scores_vlm_key_vlms"), ondelete="CASCADE"
-        ),
         sa.PrimaryKeyConstraint("scenario_id", "vlm_key", "image_id", name=op.f("pk_image_scores")),
         sqlite_with_rowid=False,
     )
