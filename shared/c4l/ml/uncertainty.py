@@ -6,7 +6,6 @@ from collections import Counter
 from collections.abc import Iterable, Mapping, Sequence
 from typing import Any, Literal
 
-import numpy as np
 import torch
 from torch import Tensor
 from torchvision.ops import box_iou
@@ -70,27 +69,29 @@ def _cluster_objects(
     all_labels, all_copies = torch.cat(labels).tolist(), torch.cat(copy_ids).tolist()
     if not all_labels:
         return []
-    ious = box_iou(all_boxes, all_boxes).numpy()
+    ious = box_iou(all_boxes, all_boxes).tolist()
     # descending score; a stable sort keeps copy order, then detection order, on ties
     order = torch.sort(-all_scores, stable=True).indices.tolist()
 
-    # vectorised over objects: 8 copies × 100 detections would be 640k Python steps per image otherwise
-    anchors = np.empty(len(order), dtype=np.int64)  # each object's first (highest-scoring) detection
-    has_copy = np.zeros((len(order), len(predictions)), dtype=bool)
+    # plain Python over lists: ~100 detections and a few dozen objects per image, where numpy's per-call cost
+    # (an array op per detection) was 2x the whole loop's
+    anchors: list[int] = []  # each object's first (highest-scoring) detection
+    copy_masks: list[int] = []  # bit i set: the object has a member from copy i (one per copy per object)
     members: list[list[tuple[int, int]]] = []
     for d in order:
-        copy_id, n = all_copies[d], len(members)
-        if n:
-            overlap = ious[d, anchors[:n]]
-            overlap[has_copy[:n, copy_id]] = -1.0  # one detection per copy per object
-            best = int(np.argmax(overlap))  # first maximum: ties keep the older object
-            if overlap[best] >= iou:
-                has_copy[best, copy_id] = True
-                members[best].append((copy_id, all_labels[d]))
-                continue
-        anchors[n] = d
-        has_copy[n, copy_id] = True
-        members.append([(copy_id, all_labels[d])])
+        copy_bit, row = 1 << all_copies[d], ious[d]
+        best, best_overlap = -1, -1.0
+        for k, anchor in enumerate(anchors):
+            # the first maximum among objects without this copy: ties keep the older object
+            if not copy_masks[k] & copy_bit and row[anchor] > best_overlap:
+                best, best_overlap = k, row[anchor]
+        if best >= 0 and best_overlap >= iou:
+            copy_masks[best] |= copy_bit
+            members[best].append((all_copies[d], all_labels[d]))
+            continue
+        anchors.append(d)
+        copy_masks.append(copy_bit)
+        members.append([(all_copies[d], all_labels[d])])
     return members
 
 

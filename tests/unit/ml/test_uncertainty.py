@@ -280,6 +280,17 @@ def test_photometric_copies_keep_boxes() -> None:
         torch.testing.assert_close(copy.invert_boxes(boxes, (H, W)), boxes)
 
 
+@pytest.mark.parametrize(("kernel_size", "sigma"), [(5, 1.0), (3, 0.5), (7, 2.0), (1, 1.0)])
+def test_the_blurred_copy_is_torchvisions_gaussian_blur(kernel_size: int, sigma: float) -> None:
+    from torchvision.transforms.v2 import functional as TF
+
+    image = torch.rand(3, 40, 56, generator=torch.Generator().manual_seed(kernel_size))
+    expected = TF.gaussian_blur(image, kernel_size=[kernel_size] * 2, sigma=[sigma] * 2)
+    torch.testing.assert_close(GaussianBlur(kernel_size, sigma).apply(image), expected, rtol=0, atol=1e-6)
+    batch = torch.stack([image, image.flip(-1)])
+    torch.testing.assert_close(GaussianBlur(kernel_size, sigma).apply(batch)[1], expected.flip(-1), rtol=0, atol=1e-6)
+
+
 # --- through a model ----------------------------------------------------------------------------------------
 
 
