@@ -24,7 +24,7 @@ test: install            ## set up and run lint, architecture contracts and the 
 	$(BIN)/lint-imports
 	$(BIN)/pytest -q -m "not slow"
 
-test-slow: install       ## the slow suites (the paper detectors' overfit, bench-row, service and toy-demo runs; the README's Using-it run); CI runs them too
+test-slow: install       ## the slow suites (the paper detectors' overfit, bench-row, service and toy-demo runs; the README's Using-it run; the kill-and-resume training jobs); CI runs them too
 	$(BIN)/pytest -q -m slow
 
 test-fast: install       ## the same without the end-to-end toy demo, for quick local loops

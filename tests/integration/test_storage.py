@@ -21,7 +21,8 @@ from tests.conftest import wait_for, wait_job
 from tests.integration.test_trainer import run_cli  # `c4l ...` in-process against a world's trainer
 from tests.integration.trainer_data import add_dataset, add_images
 
-pytestmark = pytest.mark.integration
+# slow: two 6-epoch jobs killed and resumed per backend (~2 min); `make test-slow`, which CI runs after `make test`
+pytestmark = [pytest.mark.integration, pytest.mark.slow]
 
 
 @dataclass

@@ -201,6 +201,7 @@ def test_same_seed_gives_the_same_weights(world: World, pretrained: dict) -> Non
     assert twin["result"]["weights_sha256"] == pretrained["model"]["weights_sha256"]
 
 
+@pytest.mark.slow  # a 5-epoch job killed and resumed, ~25 s per backend; `make test-slow`
 def test_kill_9_mid_training_resumes_from_the_last_epoch_checkpoint(world: World) -> None:
     epochs = 5
     job = world.submit(
