@@ -65,11 +65,16 @@ def test_replace_scores_stores_every_double_exactly_and_replaces_only_its_range(
         assert _stored(session, glare, key) == dict(zip(ids.tolist(), first.tolist(), strict=True))
 
 
-def test_copy_columns_refuses_ragged_arrays_and_text_columns(sessions) -> None:
+def test_copy_columns_refuses_ragged_arrays_integers_out_of_range_and_text_columns(sessions) -> None:
     with sessions.begin() as session:
         with pytest.raises(ValueError, match="same length"):
             copy_columns(session, ImageScore, ("scenario_id", "vlm_key", "image_id", "confidence"),
                          [np.ones(3), np.ones(3), np.ones(2), np.ones(3)])
+    with sessions.begin() as session:
+        if session.get_bind().dialect.name == "postgresql":
+            with pytest.raises(ValueError, match="image_id holds values outside its 32-bit"):
+                copy_columns(session, ImageScore, ("scenario_id", "vlm_key", "image_id", "confidence"),
+                             [np.ones(1, int), np.ones(1, int), np.asarray([2**31]), np.ones(1)])
     with sessions.begin() as session:
         if session.get_bind().dialect.name == "postgresql":
             with pytest.raises(TypeError, match="vlms.name"):

@@ -147,8 +147,9 @@ def copy_columns(session: Session, model: type, columns: Sequence[str], arrays: 
     """Plain insert of equal-length numeric arrays, one per column: Postgres binary COPY, SQLite one executemany.
 
     The binary stream is one numpy record array (per row: field count, then a length and a big-endian value per
-    column), so a 100k-row write spends no Python per row; text COPY fed row by row took 0.3 s of a 100k
-    re-score here. Every value must be non-null and the columns of a type in `_BINARY_FIELD`.
+    column), so a 100k-row write spends no Python per row (a 100k re-score's write: 0.3-0.6 s here, against
+    0.4-0.6 s by text COPY fed row by row). Every value must be non-null, integers must fit their column, and
+    the columns must be of a type in `_BINARY_FIELD`.
     """
     table = model.__table__  # type: ignore[attr-defined]
     connection = session.connection()
@@ -166,7 +167,11 @@ def copy_columns(session: Session, model: type, columns: Sequence[str], arrays: 
     records = np.empty(len(arrays[0]) if arrays else 0, dtype=fields)
     records["n_fields"] = len(columns)
     for name, values in zip(columns, arrays, strict=True):
-        records[f"{name}.length"] = records.dtype[name].itemsize
+        field = records.dtype[name]
+        if field.kind == "i" and len(values) and not (
+                np.iinfo(field).min <= np.min(values) and np.max(values) <= np.iinfo(field).max):
+            raise ValueError(f"{table.name}.{name} holds values outside its {field.itemsize * 8}-bit integer range")
+        records[f"{name}.length"] = field.itemsize
         records[name] = values
     driver = connection.connection.driver_connection
     sql = f"COPY {table.name} ({', '.join(columns)}) FROM STDIN (FORMAT BINARY)"
