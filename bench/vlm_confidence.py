@@ -156,7 +156,8 @@ def markdown(results: dict[str, Any]) -> str:
     """The table docs/vlm.md shows: per scenario the mean over the training seeds, with the range."""
     def cell(row: dict[str, Any], metric: str, fmt: str) -> str:
         low, high = row[f"{metric}_range"]
-        return format(row[metric], fmt) if low == high else f"{row[metric]:{fmt}} ({low:{fmt}} – {high:{fmt}})"
+        one_value = low == high or not (np.isfinite(low) and np.isfinite(high))  # one run, or nothing extracted
+        return format(row[metric], fmt) if one_value else f"{row[metric]:{fmt}} ({low:{fmt}} – {high:{fmt}})"
 
     lines = ["| scenario | precision | recall | ECE | Spearman (severity) | > 0.95 |", "|---|---|---|---|---|---|"]
     for name, r in results["summary"].items():
