@@ -53,7 +53,7 @@ class ImageScore(Base):
     for image ids read from `image_embeddings` (whose image_id is one), a scenario the job has just read and a
     `vlms` key it has just made; nothing deletes images, scenarios or VLMs, and every reader joins to them.
     Postgres checks a foreign key per inserted row: with three, writing a 100k re-score took 2.3-4.0 s here,
-    without them 0.5-0.6 s (DESIGN-NOTES.md, "Scores keyed by integers").
+    without them 0.4-0.6 s (DESIGN-NOTES.md, "Scores keyed by integers").
     """
 
     __tablename__ = "image_scores"
