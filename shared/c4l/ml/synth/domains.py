@@ -284,12 +284,17 @@ def sample_params(domain: str, rng: np.random.Generator) -> Params:
     return PARAMS[domain].sample(Draws(rng))
 
 
+def five_digits(value: float) -> float:
+    """A float as meta.json keeps it: 5 significant digits (stable bytes, readable files)."""
+    return float(f"{value:.5g}")
+
+
 def params_meta(params: Params) -> dict[str, Any]:
     """JSON-able parameters, floats rounded to 5 significant digits (stable bytes, readable files)."""
 
     def clean(v: Any) -> Any:
         if isinstance(v, float):
-            return float(f"{v:.5g}")
+            return five_digits(v)
         if isinstance(v, tuple | list):
             return [clean(x) for x in v]
         return v
@@ -368,7 +373,7 @@ def _night_reflectance(raster: Raster, irradiance: np.ndarray) -> np.ndarray:
 def _lens(radiance: np.ndarray, emission: np.ndarray, scale: float, p: LightPollutionParams) -> np.ndarray:
     """Put 1 - veil of the sources' light in place in `radiance`; return the veil share as stray light (H, W, 3).
 
-    The caller adds the stray light (after any ghosts), so `glare_lift` can measure what it adds to the frame.
+    The caller adds the stray light (after any ghosts), so `glare.glare_lift` can measure what it adds.
     """
     length = max(int(p.streak * emission.shape[1]), 4)
     stray = glare.veiling_glare(
@@ -383,26 +388,6 @@ def _lens(radiance: np.ndarray, emission: np.ndarray, scale: float, p: LightPoll
     )
     cv2.scaleAdd(emission, 1.0 - p.veil, radiance, dst=radiance)
     return stray
-
-
-GLARE_LIFT_DOWNSCALE = 4  # the stray light is smooth: a quarter-size frame measures its lift within noise
-
-
-def glare_lift(radiance: np.ndarray, stray: np.ndarray, gain: float) -> float:
-    """How much the lens's stray light brightens the displayed frame: mean display value with it minus without.
-
-    The visible severity of glare (0: none, 1: a white frame). Measured on the noise-free exposure at a
-    quarter of the size; the sources' own pixels are in both terms, so only their halo, streaks, ghosts and
-    veil count. A parameter such as veil x emission hardly shows in the image (docs/drivesynth.md).
-    """
-    h, w = radiance.shape[:2]
-    size = (max(w // GLARE_LIFT_DOWNSCALE, 1), max(h // GLARE_LIFT_DOWNSCALE, 1))
-    without = cv2.resize(radiance, size, interpolation=cv2.INTER_AREA)
-    stray_small = cv2.resize(stray, size, interpolation=cv2.INTER_AREA)
-    without *= np.float32(gain)
-    with_stray = cv2.scaleAdd(stray_small, float(gain), without)
-    lifted = sensor.display_codes(with_stray).astype(np.float32) - sensor.display_codes(without)
-    return float(lifted.mean()) / 255.0
 
 
 def _sun_position(raster: Raster, scene: Scene, rng: np.random.Generator) -> tuple[float, float]:
@@ -437,11 +422,12 @@ def shade_light_pollution(
         stray = _lens(radiance, emission, scale, p)
         energy = np.asarray(cv2.sumElems(emission)[:3]) * (p.veil * p.ghost_share)
         ghosts = glare.ghosts((h, w), (sx, sy), _rgb(energy), rng, p.ghosts, scale)
-        lift = glare_lift(radiance, stray + ghosts, p.gain)
+        lift = glare.glare_lift(radiance, stray + ghosts, p.gain)
         # stray light, then ghosts: the additions in the order (and so the pixels) of before the lift existed
         cv2.add(radiance, stray, dst=radiance)
         radiance += ghosts
-        return {"radiance": radiance, "sun": [round(sx, 1), round(sy, 1)], "lights": [], "glare_lift": _lift(lift)}
+        return {"radiance": radiance, "sun": [round(sx, 1), round(sy, 1)], "lights": [],
+                "glare_lift": five_digits(lift)}
     emitters = lighting.street_lamps(raster, tuple(p.lamp * c for c in p.lamp_rgb))
     emitters += lighting.vehicle_emitters(raster, p.headlight, 0.02 * p.tail_emission)
     emitters += lighting.ego_headlights(p.ego)
@@ -459,14 +445,10 @@ def shade_light_pollution(
     }
     # each lamp dimmed by the haze over its own distance, then through the lens (windows are too dim to glare)
     stray = _lens(radiance, lighting.draw_sources((h, w), raster, sources, beta=p.beta), scale, p)
-    lift = glare_lift(radiance, stray, p.gain)
+    lift = glare.glare_lift(radiance, stray, p.gain)
     cv2.add(radiance, stray, dst=radiance)
-    return {"radiance": radiance, "lights": _lights_meta(raster), "glare_lift": _lift(lift)}
+    return {"radiance": radiance, "lights": _lights_meta(raster), "glare_lift": five_digits(lift)}
 
-
-def _lift(value: float) -> float:
-    """The glare lift as meta.json keeps it (5 significant digits, like the parameters)."""
-    return float(f"{value:.5g}")
 
 
 def shade_night(raster: Raster, scene: Scene, p: NightParams, rng: np.random.Generator) -> dict:

@@ -13,6 +13,7 @@ import functools
 import cv2
 import numpy as np
 
+from . import sensor
 from .optics import mul_rgb, rgb3
 
 # Glare spread function: (share of the halo, sigma in px at 320 px width, pyramid level it is blurred at).
@@ -135,3 +136,23 @@ def ghosts(
         centre, r = (int(x / 2), int(y / 2)), max(1, int(radius / 2))
         cv2.circle(layer, centre, r, tuple(value.tolist()), -1, cv2.LINE_AA)
     return _up(cv2.GaussianBlur(layer, (0, 0), 0.75 * scale), (h, w))
+
+
+GLARE_LIFT_DOWNSCALE = 4  # the stray light is smooth: a quarter-size frame measures its lift within noise
+
+
+def glare_lift(radiance: np.ndarray, stray: np.ndarray, gain: float) -> float:
+    """How much the lens's stray light brightens the displayed frame: mean display value with it minus without.
+
+    The visible severity of glare (0: none, 1: a white frame). Measured on the noise-free exposure at a
+    quarter of the size; the sources' own pixels are in both terms, so only their halo, streaks, ghosts and
+    veil count. A parameter such as veil x emission hardly shows in the image (docs/drivesynth.md).
+    """
+    h, w = radiance.shape[:2]
+    size = (max(w // GLARE_LIFT_DOWNSCALE, 1), max(h // GLARE_LIFT_DOWNSCALE, 1))
+    without = cv2.resize(radiance, size, interpolation=cv2.INTER_AREA)
+    stray_small = cv2.resize(stray, size, interpolation=cv2.INTER_AREA)
+    without *= np.float32(gain)
+    with_stray = cv2.scaleAdd(stray_small, float(gain), without)
+    lifted = sensor.display_codes(with_stray).astype(np.float32) - sensor.display_codes(without)
+    return float(lifted.mean()) / 255.0

@@ -7,7 +7,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from c4l.ml.synth import domains
+from c4l.ml.synth import domains, glare
 from c4l.ml.synth.captions import (
     FOG_DEGREES,
     FOG_EDGES,
@@ -68,9 +68,9 @@ def _shaded_lift(params: domains.LightPollutionParams) -> float:
 
 def test_glare_lift_is_what_the_stray_light_adds_to_the_displayed_frame() -> None:
     radiance = np.full((48, 80, 3), 0.05, np.float32)
-    assert domains.glare_lift(radiance, np.zeros_like(radiance), 1.0) == 0.0
+    assert glare.glare_lift(radiance, np.zeros_like(radiance), 1.0) == 0.0
     halo = np.full_like(radiance, 0.1)
-    assert domains.glare_lift(radiance, halo, 1.0) == pytest.approx(0.1, abs=1 / 255)
+    assert glare.glare_lift(radiance, halo, 1.0) == pytest.approx(0.1, abs=1 / 255)
     # the same scene and sources through a lens that scatters more: more of the frame washed out
     weak, strong = (_shaded_lift(_glare(sun_glare=False, veil=v)) for v in (0.02, 0.05))
     assert 0.0 < weak < strong
