@@ -109,7 +109,10 @@ def test_while_running_exactly_the_best_and_the_last_checkpoint_are_stored(resum
     assert [h["epoch"] for h in history][:last] == list(range(1, last + 1))
     kept = {c["epoch"]: c["sha256"] for c in killed["progress"]["checkpoints"]}
     assert set(kept) == {_best_epoch([h for h in history if h["epoch"] <= last]), last}
-    assert resumed["stored_at_kill"] == set(kept.values())
+    # the poll kills right after an epoch's commit: a dropped checkpoint's blob may not be deleted yet, and then
+    # the job names it as dropped (the resumed attempt deletes it; the next test checks nothing is left)
+    dropped = {c["sha256"] for c in killed["progress"].get("checkpoints_dropped") or []}
+    assert set(kept.values()) <= resumed["stored_at_kill"] <= set(kept.values()) | dropped
 
 
 def test_a_job_killed_after_retention_resumes_and_keeps_only_its_best(world: World, resumed: dict) -> None:

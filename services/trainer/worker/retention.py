@@ -3,9 +3,10 @@
 Every epoch writes a checkpoint (the resume point, recorded on the job row). With `keep="best"` the job keeps the
 selected epoch's and the last one's while it can still resume, and only the selected one once it succeeded;
 `"best+last"` keeps both for good; `"all"` keeps every epoch. The kept list lives in the job's progress while it
-runs and on the model's card after; a checkpoint leaves the list before its blob is deleted, so a crash in
-between leaves garbage for `c4l gc`, never a list naming a missing blob. The resume point is never dropped
-while the job runs.
+runs and on the model's card after; a checkpoint leaves the list (into `checkpoints_dropped`, in the same
+write) before its blob is deleted, so a crash in between never leaves a list naming a missing blob, and the
+attempt that resumes deletes what the dead one dropped (after success, `c4l gc` does). The resume point is
+never dropped while the job runs.
 """
 
 from __future__ import annotations
@@ -55,17 +56,28 @@ class CheckpointRetention:
             if info is not None:
                 recorded.append(StoredCheckpoint(ctx.checkpoint_epoch, ctx.checkpoint, info.size, info.mtime))
         self.checkpoints = recorded
+        # the last attempt died after recording a checkpoint's drop and before deleting its blob
+        self._release([StoredCheckpoint(**c) for c in previous.get("checkpoints_dropped") or []])
         # what a run that starts over will write again is garbage now
         self.keep_only({c.epoch for c in recorded if resumed_from is not None and c.epoch <= resumed_from})
 
-    def epoch_stored(self, epoch: int, sha256: str, *, best_epoch: int) -> None:
-        """Make this epoch's checkpoint the resume point, then drop what the policy no longer keeps."""
+    def epoch_stored(
+        self, epoch: int, sha256: str, *, best_epoch: int, progress: dict[str, Any] | None = None
+    ) -> None:
+        """Make this epoch's checkpoint the resume point, then delete what the policy no longer keeps.
+
+        The resume point, the kept list and the epoch's `progress` (its history) commit together; the dropped
+        checkpoints' blobs go only after that, so a kill in between leaves garbage, never a missing blob.
+        """
         info = self.blobs.stat(sha256)
         stored = StoredCheckpoint(epoch, sha256, info.size if info else 0, info.mtime if info else 0.0)
-        self.ctx.save_checkpoint(sha256, epoch)
-        self.checkpoints = [c for c in self.checkpoints if c.epoch != epoch] + [stored]
-        self.keep_only(kept_epochs({c.epoch for c in self.checkpoints}, best=best_epoch, last=epoch,
-                                   keep=self.keep, finished=False))
+        candidates = [c for c in self.checkpoints if c.epoch != epoch] + [stored]
+        kept = kept_epochs({c.epoch for c in candidates}, best=best_epoch, last=epoch, keep=self.keep,
+                           finished=False)
+        self.checkpoints = [c for c in candidates if c.epoch in kept]
+        dropped = [c for c in candidates if c.epoch not in kept]
+        self.ctx.save_checkpoint(sha256, epoch, **self._lists(dropped), **(progress or {}))
+        self._release(dropped)
 
     def after_success(self, best_epoch: int) -> set[int]:
         """The epochs kept once the model row exists."""
@@ -82,9 +94,15 @@ class CheckpointRetention:
         """Record the kept list on the job (written at once), then delete the checkpoints that left it."""
         dropped = [c for c in self.checkpoints if c.epoch not in epochs]
         self.checkpoints = [c for c in self.checkpoints if c.epoch in epochs]
-        self.ctx.progress(checkpoints=[asdict(c) for c in self.checkpoints])
+        self.ctx.progress(**self._lists(dropped))
         self.ctx.flush()
         self._release(dropped)
+
+    def _lists(self, dropped: list[StoredCheckpoint]) -> dict[str, Any]:
+        """The job's progress fields: the kept list, and the dropped ones whose blobs go next (a resumed
+        attempt deletes them if this one dies first, so a kill leaves no garbage behind)."""
+        return {"checkpoints": [asdict(c) for c in self.checkpoints],
+                "checkpoints_dropped": [asdict(c) for c in dropped]}
 
     def _release(self, dropped: list[StoredCheckpoint]) -> None:
         """Delete each dropped checkpoint unless another row names the same bytes or they were written again."""

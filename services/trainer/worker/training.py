@@ -291,8 +291,8 @@ def _fit(ctx: JobContext, run: TrainingRun, blobs: BlobStore, workdir: Path) -> 
 
     def on_epoch_end(result: EpochResult, state: TrainState) -> None:
         sha = store_train_state(blobs, state, workdir, result.epoch)
-        run.checkpoints.epoch_stored(result.epoch, sha, best_epoch=state.best_epoch or result.epoch)
-        progress.epoch_done(result)
+        run.checkpoints.epoch_stored(result.epoch, sha, best_epoch=state.best_epoch or result.epoch,
+                                     progress=progress.epoch_done(result))
 
     ctx.check_cancelled()
     terms = _retention_terms(run)
@@ -468,7 +468,9 @@ class _Progress:
         )
         return not self.ctx.cancelled()
 
-    def epoch_done(self, result: EpochResult) -> None:
+    def epoch_done(self, result: EpochResult) -> dict[str, Any]:
+        """The progress that goes with a finished epoch, written with its checkpoint in one transaction: what
+        the job shows after an epoch (its history, the kept checkpoints, the resume point) always agrees."""
         self.history.append(
             {
                 "epoch": result.epoch,
@@ -478,10 +480,7 @@ class _Progress:
                 "train_seconds": round(result.train.seconds, 3),
             }
         )
-        self.ctx.progress(epoch_history=list(self.history), checkpoint_epoch=result.epoch)
-        # written at once, not at the next heartbeat: what the job shows after an epoch (its history, the
-        # checkpoints kept, the resume point) then agrees, and an epoch shorter than a heartbeat still shows
-        self.ctx.flush()
+        return {"epoch_history": list(self.history), "checkpoint_epoch": result.epoch}
 
 
 def _result(row: DetectorModel, outcome: FitResult | None = None) -> dict[str, Any]:

@@ -67,7 +67,7 @@ def shas_in(document: Any, path: tuple[str, ...] = ()) -> Iterator[tuple[str, st
 
 
 def _kind_at(path: tuple[str, ...]) -> str:
-    if "checkpoints" in path or "checkpoint" in path:
+    if any(key.startswith("checkpoint") for key in path):  # checkpoint, checkpoints, checkpoints_dropped
         return "checkpoints"
     last = path[-1] if path else ""
     if last == "gt_sha256":

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import pytest
-from sqlalchemy import select
+from sqlalchemy import event, select
 
 from c4l.platform.db.engine import transaction
 from c4l.platform.db.models import DetectorModel, Image, Job
@@ -69,6 +69,51 @@ def test_retention_keeps_the_best_and_while_running_the_last(runtime: Runtime, k
     assert card["keep"] == keep and [c["epoch"] for c in card["kept"]] == sorted(after_success)
     retention.keep_only(kept)
     assert _stored(runtime) == {sha[e] for e in after_success}
+
+
+def test_the_resume_point_commits_with_the_epochs_history_and_kept_list(runtime: Runtime) -> None:
+    """A worker killed between two writes must not leave a resume point ahead of the history a resumed run
+    carries on (CI once saw epochs [1, 3, 4, 5, 6]): the three go in one UPDATE, and only then are blobs deleted."""
+    ctx = _running(runtime, "best")
+    retention = CheckpointRetention(ctx, runtime.blobs, "best", resumed_from=None, previous={})
+    first = runtime.blobs.put_bytes(b"epoch 1")
+    retention.epoch_stored(1, first, best_epoch=1, progress={"epoch_history": [{"epoch": 1}]})
+    job_writes: list[tuple[str, bool]] = []
+
+    def watch(conn, cursor, statement, parameters, context, executemany) -> None:  # type: ignore[no-untyped-def]
+        if statement.lstrip().upper().startswith("UPDATE JOBS"):
+            job_writes.append((statement, first in _stored(runtime)))
+
+    second = runtime.blobs.put_bytes(b"epoch 2")
+    event.listen(runtime.engine, "before_cursor_execute", watch)
+    try:
+        retention.epoch_stored(2, second, best_epoch=2, progress={"epoch_history": [{"epoch": 1}, {"epoch": 2}]})
+    finally:
+        event.remove(runtime.engine, "before_cursor_execute", watch)
+    [(statement, first_still_stored)] = job_writes  # one write, before epoch 1's checkpoint is deleted
+    assert "checkpoint_epoch" in statement and "progress" in statement and first_still_stored
+    assert first not in _stored(runtime)
+    with runtime.sessions() as session:
+        job = session.get(Job, ctx.job_id)
+    assert job.checkpoint_epoch == 2 and [h["epoch"] for h in job.progress["epoch_history"]] == [1, 2]
+    assert [c["epoch"] for c in job.progress["checkpoints"]] == [2]
+
+
+def test_a_resumed_attempt_deletes_what_the_dead_one_dropped_but_had_not_deleted(runtime: Runtime) -> None:
+    ctx = _running(runtime, "best")
+    first = CheckpointRetention(ctx, runtime.blobs, "best", resumed_from=None, previous={})
+    sha = {e: runtime.blobs.put_bytes(f"epoch {e}".encode()) for e in (1, 2)}
+    first.epoch_stored(1, sha[1], best_epoch=1)
+    first.epoch_stored(2, sha[2], best_epoch=2)
+    with runtime.sessions() as session:  # as the job row stands when a kill lands after epoch 2's commit
+        progress = dict(session.get(Job, ctx.job_id).progress)
+    assert [c["epoch"] for c in progress["checkpoints_dropped"]] == [1] and [
+        c["epoch"] for c in progress["checkpoints"]] == [2]
+    orphan = runtime.blobs.put_bytes(b"epoch 1")  # the dead attempt never got to delete it
+    assert orphan == sha[1]
+    progress["checkpoints_dropped"][0]["mtime"] = runtime.blobs.stat(orphan).mtime
+    CheckpointRetention(ctx, runtime.blobs, "best", resumed_from=2, previous=progress)
+    assert _stored(runtime) == {sha[2]}
 
 
 def test_a_checkpoint_another_row_names_is_not_deleted(runtime: Runtime) -> None:

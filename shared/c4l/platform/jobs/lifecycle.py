@@ -231,12 +231,21 @@ class JobContext:
         if self.cancelled():
             raise JobCancelled(f"job {self.job_id} cancelled")
 
-    def save_checkpoint(self, blob_sha: str, epoch: int) -> None:
-        """Record the blob of the last finished epoch's training state."""
-        with transaction(self.factory) as session:
-            session.execute(
-                update(Job).where(Job.id == self.job_id).values(checkpoint=blob_sha, checkpoint_epoch=epoch)
-            )
+    def save_checkpoint(self, blob_sha: str, epoch: int, **progress: Any) -> None:
+        """Record the blob of the last finished epoch's training state as the resume point, and `progress` with it.
+
+        One transaction: what goes with the epoch (its history, the kept checkpoints) and the resume point reach
+        the database together, so a worker killed at any moment leaves the job at one epoch's end, never with a
+        resume point ahead of the history a resumed run carries on.
+        """
+        with self._flush_lock:  # no heartbeat writes an older snapshot in between
+            with self._lock:
+                self._progress.update(progress)
+                values = {"checkpoint": blob_sha, "checkpoint_epoch": epoch, "progress": dict(self._progress),
+                          "heartbeat_at": utcnow()}
+                self._dirty = False
+            with transaction(self.factory) as session:
+                session.execute(update(Job).where(Job.id == self.job_id).values(**values))
         self.checkpoint, self.checkpoint_epoch = blob_sha, epoch
 
     def flush(self) -> None:
