@@ -1,0 +1,110 @@
+"""Choose a from-scratch detector's pre-training schedule on the benchmark's routine val split.
+
+Trains each (detector, lr) base model the way `c4l bench paper` does (c4l.paper.training.train on the profile's
+routine train split, best epoch by routine val AP) for `--epochs` epochs, one task per worker process of one
+torch thread, and records per epoch the val AP, the training loss and the CPU seconds, so the epoch count can
+be read off the curve against a CPU budget. Every model is then evaluated on the routine test split and the
+profile's fixed external corner-case sets: the base model's routine AP against fcos_tiny's (trained on its own
+schedule in the same run) and the detector's no-fine-tune row (the paper's Table 1 point).
+
+    .venv/bin/python bench/detr_schedule.py \
+        --tasks cascade_detr_tiny@2e-4,cascade_detr_tiny@6e-4,deformable_detr_tiny@2e-4,fcos_tiny \
+        --epochs 20 --jobs 2 --out docs/results/detr-schedule.json
+
+A task without `@lr` trains at the detector's own defaults; fcos_tiny always trains its profile's epochs.
+The data is the full profile's seed `--seed` (rendered once, cached under `--cache`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from result_file import BenchResult  # noqa: E402
+
+from c4l.paper.data import seed_data  # noqa: E402
+from c4l.paper.profiles import PROFILES  # noqa: E402
+from c4l.paper.training import evaluate, model_from, train  # noqa: E402
+
+REFERENCE = "fcos_tiny"
+
+
+def parse_task(text: str) -> tuple[str, float | None]:
+    name, _, lr = text.partition("@")
+    return name.strip(), float(lr) if lr else None
+
+
+def run_task(task: str, profile_name: str, seed: int, epochs: int, cache: str) -> dict[str, Any]:
+    """One base model: the val curve, its cost, and its test APs."""
+    import torch
+
+    torch.set_num_threads(1)
+    name, lr = parse_task(task)
+    profile = PROFILES[profile_name].for_detector(name)
+    if name != REFERENCE:
+        profile = replace(profile, pretrain_epochs=epochs, pretrain_lr=lr if lr is not None else profile.pretrain_lr)
+    data = seed_data(profile, seed, Path(cache))
+    outcome = train(
+        None, data.routine_train.records("routine"), [], {"routine_val": data.routine_val.records("routine")},
+        profile, epochs=profile.pretrain_epochs, lr=profile.pretrain_lr, seed=seed, aug_copies=0,
+        core_fraction=None, freeze_backbone=False,
+    )
+    started = time.process_time()
+    sets = {"routine": data.routine_test.records("routine"),
+            **{f"{s}/external": data.external[s].records() for s in profile.rounds}}
+    scores = evaluate(model_from(profile, outcome.state), sets, profile.batch_size)
+    summary = outcome.summary
+    return {
+        "task": task, "detector": name, "lr": profile.pretrain_lr, "epochs": profile.pretrain_epochs,
+        "batch_size": profile.batch_size, "best_epoch": summary["best_epoch"],
+        "best_val_ap": summary["best_val_mean_ap"], "val_history": summary["val_history"],
+        "loss_last_epoch": summary["loss_last_epoch"], "optimizer_steps": summary["optimizer_steps"],
+        "train_cpu_s": summary["cpu_s"], "train_wall_s": summary["wall_s"],
+        "eval_cpu_s": round(time.process_time() - started, 1),
+        "test": {k: {m: v[m] for m in ("ap", "ap50", "ar100")} for k, v in scores.items()},
+    }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--tasks", default="cascade_detr_tiny@2e-4,cascade_detr_tiny@6e-4,fcos_tiny")
+    parser.add_argument("--profile", default="full")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--epochs", type=int, default=20, help="pre-training epochs of every task but fcos_tiny")
+    parser.add_argument("--jobs", type=int, default=2, help="worker processes, one torch thread each")
+    parser.add_argument("--cache", default="/tmp/c4l-detr-schedule", help="where the rendered data is cached")
+    parser.add_argument("--out", type=Path, default=None)
+    args = parser.parse_args()
+    tasks = [t for t in args.tasks.split(",") if t]
+    for task in tasks:
+        name, _ = parse_task(task)
+        PROFILES[args.profile].for_detector(name)  # an unknown detector fails here, before any training
+    seed_data(PROFILES[args.profile], args.seed, Path(args.cache))  # render once, before the workers read it
+    started, result = time.perf_counter(), BenchResult("detr-schedule")
+    with ProcessPoolExecutor(args.jobs) as pool:
+        futures = [pool.submit(run_task, t, args.profile, args.seed, args.epochs, args.cache) for t in tasks]
+        results = [f.result() for f in futures]
+    reference = next((r for r in results if r["detector"] == REFERENCE), None)
+    print(f"{'task':<28} {'best val':>8} {'@ep':>4} {'routine':>8} {'fog ext':>8} {'lp ext':>7} {'CPU s':>7} "
+          f"{'x ref':>6}")
+    for r in results:
+        ratio = r["train_cpu_s"] / reference["train_cpu_s"] if reference else float("nan")
+        test = r["test"]
+        print(f"{r['task']:<28} {r['best_val_ap']:8.1f} {r['best_epoch']:4d} {test['routine']['ap']:8.1f} "
+              f"{test.get('fog/external', {}).get('ap', float('nan')):8.1f} "
+              f"{test.get('light_pollution/external', {}).get('ap', float('nan')):7.1f} "
+              f"{r['train_cpu_s']:7.0f} {ratio:6.2f}")
+        curve = " ".join(f"{h['routine_val']:.1f}" for h in r["val_history"])
+        print(f"  val AP by epoch: {curve}")
+    result.write(args.out, {"profile": args.profile, "seed": args.seed, "epochs": args.epochs, "jobs": args.jobs,
+                            "wall_s": round(time.perf_counter() - started, 1), "tasks": results})
+
+
+if __name__ == "__main__":
+    main()
