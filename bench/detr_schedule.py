@@ -12,12 +12,17 @@ schedule in the same run) and the detector's no-fine-tune row (the paper's Table
         --epochs 20 --jobs 2 --out docs/results/detr-schedule.json
 
 A task without `@lr` trains at the detector's own defaults; fcos_tiny always trains its profile's epochs.
-The data is the full profile's seed `--seed` (rendered once, cached under `--cache`).
+The data is the full profile's seed `--seed` (rendered once, cached under `--cache`). `--out` appends the run to
+the file's `runs` (one file holds every run of a search); `--table FILE` prints docs/benchmark.md's tables
+from such a file.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import os
+import shlex
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
@@ -25,12 +30,11 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from result_file import BenchResult  # noqa: E402
+import torch
 
-from c4l.paper.data import seed_data  # noqa: E402
-from c4l.paper.profiles import PROFILES  # noqa: E402
-from c4l.paper.training import evaluate, model_from, train  # noqa: E402
+from c4l.paper.data import seed_data
+from c4l.paper.profiles import PROFILES
+from c4l.paper.training import evaluate, model_from, train
 
 REFERENCE = "fcos_tiny"
 
@@ -42,9 +46,6 @@ def parse_task(text: str) -> tuple[str, float | None]:
 
 def run_task(task: str, profile_name: str, seed: int, epochs: int, cache: str) -> dict[str, Any]:
     """One base model: the val curve, its cost, and its test APs."""
-    import torch
-
-    torch.set_num_threads(1)
     name, lr = parse_task(task)
     profile = PROFILES[profile_name].for_detector(name)
     if name != REFERENCE:
@@ -79,15 +80,19 @@ def main() -> None:
     parser.add_argument("--epochs", type=int, default=20, help="pre-training epochs of every task but fcos_tiny")
     parser.add_argument("--jobs", type=int, default=2, help="worker processes, one torch thread each")
     parser.add_argument("--cache", default="/tmp/c4l-detr-schedule", help="where the rendered data is cached")
-    parser.add_argument("--out", type=Path, default=None)
+    parser.add_argument("--out", type=Path, default=None, help="append the run to this JSON file")
+    parser.add_argument("--table", type=Path, default=None, help="print the tables of this file and exit")
     args = parser.parse_args()
+    if args.table:
+        print(tables(json.loads(args.table.read_text())))
+        return
     tasks = [t for t in args.tasks.split(",") if t]
     for task in tasks:
         name, _ = parse_task(task)
         PROFILES[args.profile].for_detector(name)  # an unknown detector fails here, before any training
     seed_data(PROFILES[args.profile], args.seed, Path(args.cache))  # render once, before the workers read it
-    started, result = time.perf_counter(), BenchResult("detr-schedule")
-    with ProcessPoolExecutor(args.jobs) as pool:
+    started, load_before = time.perf_counter(), os.getloadavg()[0]
+    with ProcessPoolExecutor(args.jobs, initializer=torch.set_num_threads, initargs=(1,)) as pool:
         futures = [pool.submit(run_task, t, args.profile, args.seed, args.epochs, args.cache) for t in tasks]
         results = [f.result() for f in futures]
     reference = next((r for r in results if r["detector"] == REFERENCE), None)
@@ -102,8 +107,45 @@ def main() -> None:
               f"{r['train_cpu_s']:7.0f} {ratio:6.2f}")
         curve = " ".join(f"{h['routine_val']:.1f}" for h in r["val_history"])
         print(f"  val AP by epoch: {curve}")
-    result.write(args.out, {"profile": args.profile, "seed": args.seed, "epochs": args.epochs, "jobs": args.jobs,
-                            "wall_s": round(time.perf_counter() - started, 1), "tasks": results})
+    if args.out:
+        append_run(args.out, {
+            "command": shlex.join([".venv/bin/python", *sys.argv]), "date": time.strftime("%Y-%m-%d"),
+            "load_before": round(load_before, 2), "load_after": round(os.getloadavg()[0], 2),
+            "profile": args.profile, "seed": args.seed, "epochs": args.epochs, "jobs": args.jobs,
+            "wall_s": round(time.perf_counter() - started, 1), "tasks": results,
+        })
+
+
+def append_run(path: Path, run: dict[str, Any]) -> None:
+    """Add one run to the search's file (created if missing)."""
+    doc = json.loads(path.read_text()) if path.is_file() else {"bench": "detr-schedule", "runs": []}
+    doc["runs"].append(run)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(doc, indent=2, sort_keys=True) + "\n")
+    print(f"wrote {path}")
+
+
+def tables(doc: dict[str, Any], every: int = 4) -> str:
+    """The schedule table (val AP every `every` epochs, best, routine test, cost) and the no-fine-tune table."""
+    tasks = [t for run in doc["runs"] for t in run["tasks"]]
+    reference = next(t for t in tasks if t["detector"] == REFERENCE)
+    epochs = "/".join(str(e) for e in range(every, max(t["epochs"] for t in tasks) + 1, every))
+    lines = [f"| detector | lr | epochs | val AP at epoch {epochs} | best val AP (epoch) | routine test AP | "
+             "last-epoch loss | pre-training CPU s (x fcos_tiny) |", "|---|---:|---:|---|---:|---:|---:|---:|"]
+    for t in sorted(tasks, key=lambda t: (t["detector"] != REFERENCE, t["detector"], t["lr"])):
+        curve = " / ".join(f"{h['routine_val']:.1f}" for h in t["val_history"][every - 1 :: every])
+        lines.append(
+            f"| {t['detector']} | {t['lr']:g} | {t['epochs']} | {curve} | {t['best_val_ap']:.1f} ({t['best_epoch']}) | "
+            f"{t['test']['routine']['ap']:.1f} | {t['loss_last_epoch']:.2f} | "
+            f"{t['train_cpu_s']:.0f} ({t['train_cpu_s'] / reference['train_cpu_s']:.2f}x) |")
+    lines += ["", "| base model (no fine-tune) | lr | routine test AP | fog external AP | light pollution external AP "
+              "| fog / routine |", "|---|---:|---:|---:|---:|---:|"]
+    for t in sorted(tasks, key=lambda t: (t["detector"] != REFERENCE, t["detector"], t["lr"])):
+        test = t["test"]
+        routine, fog, glare = (test[k]["ap"] for k in ("routine", "fog/external", "light_pollution/external"))
+        lines.append(f"| {t['detector']} | {t['lr']:g} | {routine:.1f} | {fog:.1f} | {glare:.1f} | "
+                     f"{fog / routine if routine > 0 else float('nan'):.2f} |")
+    return "\n".join(lines)
 
 
 if __name__ == "__main__":
