@@ -126,4 +126,8 @@ DETECTOR_SCHEDULES: dict[tuple[str, str], dict[str, int]] = {
     # fcos_tiny's pre-training time; the fine-tune rounds keep the profile's epochs
     ("small", "sparse_rcnn_tiny"): {"pretrain_epochs": 5},
     ("full", "sparse_rcnn_tiny"): {"pretrain_epochs": 12},
+    # the tiny DETRs: routine val AP still rose to epoch 15 of 16 at the chosen lr (bench/detr_schedule.py); a
+    # step costs ~2x fcos_tiny's, so 16 epochs are 3.4x its pre-training CPU (docs/benchmark.md, "Cascade-DETR")
+    ("full", "cascade_detr_tiny"): {"pretrain_epochs": 16},
+    ("full", "deformable_detr_tiny"): {"pretrain_epochs": 16},
 }
