@@ -166,6 +166,7 @@ class TrainingDefaults:
 # tiny model trains from scratch, hence its larger lr: on the small profile 3e-3 diverged, 5e-4 and 1e-3 reached
 # the same val AP with 5e-4's loss lower at every epoch (docs/benchmark.md); fine-tuning takes a quarter of it,
 # as fcos_tiny's 5e-4 of 2e-3.
+
 # The tiny DETRs train from scratch: chosen on the full profile's routine val split (bench/detr_schedule.py,
 # docs/benchmark.md "Cascade-DETR"): cascade_detr_tiny's best val AP after 16 epochs was 1.2, 7.9, 16.9 and 19.0
 # at 2e-4, 6e-4, 1.2e-3 and 2.4e-3; deformable_detr_tiny stayed below 1 at every one of them.
