@@ -2,19 +2,20 @@
 
 Trains each (detector, lr) base model the way `c4l bench paper` does (c4l.paper.training.train on the profile's
 routine train split, best epoch by routine val AP) for `--epochs` epochs, one task per worker process of one
-torch thread, and records per epoch the val AP, the training loss and the CPU seconds, so the epoch count can
-be read off the curve against a CPU budget. Every model is then evaluated on the routine test split and the
-profile's fixed external corner-case sets: the base model's routine AP against fcos_tiny's (trained on its own
-schedule in the same run) and the detector's no-fine-tune row (the paper's Table 1 point).
+torch thread, and records the val AP of every epoch, the last epoch's training loss and the training CPU
+seconds, so the epoch count can be read off the curve against a CPU budget. Every model is then evaluated on
+the routine test split and the profile's fixed external corner-case sets: the base model's routine AP against
+fcos_tiny's (trained on its own schedule in the same run) and the detector's no-fine-tune row (the paper's
+Table 1 point).
 
     .venv/bin/python bench/detr_schedule.py \
         --tasks cascade_detr_tiny@2e-4,cascade_detr_tiny@6e-4,deformable_detr_tiny@2e-4,fcos_tiny \
-        --epochs 20 --jobs 2 --out docs/results/detr-schedule.json
+        --epochs 16 --jobs 2 --out docs/results/detr-schedule.json
 
 A task without `@lr` trains at the detector's own defaults; fcos_tiny always trains its profile's epochs.
-The data is the full profile's seed `--seed` (rendered once, cached under `--cache`). `--out` appends the run to
-the file's `runs` (one file holds every run of a search); `--table FILE` prints docs/benchmark.md's tables
-from such a file.
+The data is `--profile`'s (full by default) seed `--seed`, rendered once and cached under `--cache`. `--out`
+appends the run to the file's `runs` (one file holds every run of a search); `--table FILE` prints
+docs/benchmark.md's tables from such a file.
 """
 
 from __future__ import annotations
@@ -87,9 +88,14 @@ def main() -> None:
         print(tables(json.loads(args.table.read_text())))
         return
     tasks = [t for t in args.tasks.split(",") if t]
-    for task in tasks:
-        name, _ = parse_task(task)
-        PROFILES[args.profile].for_detector(name)  # an unknown detector fails here, before any training
+    if args.profile not in PROFILES:
+        parser.error(f"unknown --profile {args.profile!r}: use one of {', '.join(PROFILES)}")
+    for task in tasks:  # a bad task fails here, before any training
+        try:
+            name, _ = parse_task(task)
+            PROFILES[args.profile].for_detector(name)
+        except ValueError as exc:  # a non-number after @, or an unknown detector
+            parser.error(f"--tasks {task!r}: {exc}")
     seed_data(PROFILES[args.profile], args.seed, Path(args.cache))  # render once, before the workers read it
     started, load_before = time.perf_counter(), os.getloadavg()[0]
     with ProcessPoolExecutor(args.jobs, initializer=torch.set_num_threads, initargs=(1,)) as pool:

@@ -238,23 +238,23 @@ class JobContext:
         the database together, so a worker killed at any moment leaves the job at one epoch's end, never with a
         resume point ahead of the history a resumed run carries on.
         """
-        with self._flush_lock:  # no heartbeat writes an older snapshot in between
-            with self._lock:
-                self._progress.update(progress)
-                values = {"checkpoint": blob_sha, "checkpoint_epoch": epoch, "progress": dict(self._progress),
-                          "heartbeat_at": utcnow()}
-                self._dirty = False
-            with transaction(self.factory) as session:
-                session.execute(update(Job).where(Job.id == self.job_id).values(**values))
+        self._write(progress, checkpoint=blob_sha, checkpoint_epoch=epoch)
         self.checkpoint, self.checkpoint_epoch = blob_sha, epoch
 
     def flush(self) -> None:
-        # one flush at a time, snapshot and write together: the heartbeat thread's write of an older snapshot
-        # could otherwise commit after the job's own flush and leave stale progress in the database
+        self._write({})
+
+    def _write(self, progress: dict[str, Any], **columns: Any) -> None:
+        """Apply `progress` and write the progress (if changed), the heartbeat and `columns` in one UPDATE.
+
+        One write at a time, snapshot and write together: the heartbeat thread's write of an older snapshot
+        could otherwise commit after the job's own and leave stale progress in the database.
+        """
         with self._flush_lock:
             with self._lock:
-                values: dict[str, Any] = {"heartbeat_at": utcnow()}
-                if self._dirty:
+                self._progress.update(progress)
+                values: dict[str, Any] = {"heartbeat_at": utcnow(), **columns}
+                if self._dirty or progress:
                     values["progress"] = dict(self._progress)
                     self._dirty = False
             with transaction(self.factory) as session:
