@@ -2,12 +2,13 @@
 
     .venv/bin/python bench/vlm_confidence.py [--vlm demo] [--train-seeds 0,1,2] [--data-dir var]
         [--train-dir DIR] [--seed 30000] [--n-mixed 600] [--n-fog 200] [--n-glare 120] [--threads 1]
-        [--out docs/results/vlm-confidence.json]
+        [--graded FLOOR,CEILING,WEIGHT] [--out docs/results/vlm-confidence.json]
 
 With the default `--vlm demo` one demo VLM per training seed is trained into --train-dir/seed-N (default a
-fresh temp dir, so the numbers are those of the current recipe: captions that name the degree, logit scale
-calibrated on held-out frames) unless that dir already holds one; the table gives the mean and the range over
-the seeds, because one training run's Spearman moves by +-0.3 from seed to seed. Any other `--vlm SPEC` (a
+fresh temp dir, so the numbers are those of the current recipe: captions that name the degree, the graded
+C_s loss, logit scale calibrated on held-out frames; `--graded` trains other graded settings) unless that
+dir already holds one; the table gives the mean and the range over the seeds, because one training run's
+Spearman moves by +-0.3 from seed to seed. Any other `--vlm SPEC` (a
 `C4L_VLM` form, e.g. a real CLIP checkpoint) is loaded as is, once. Then, on frames of a seed no training,
 calibration or benchmark set uses:
 
@@ -51,12 +52,12 @@ METRICS = ("precision", "recall", "ece", "spearman", "share_above_0.95")
 
 
 def _scorer(vlm: str, data_dir: Path, train_dir: Path, threads: int,
-            seed: int) -> tuple[Any, dict[str, Any] | None]:
+            seed: int, graded: dict[str, Any]) -> tuple[Any, dict[str, Any] | None]:
     """The VLM to measure and, for the demo VLM, its card's training and calibration record."""
     if vlm != "demo":
         return load_vlm(vlm, data_dir=data_dir, threads=threads), None
     if not (train_dir / CARD_FILE).is_file():
-        train_demo_vlm(train_dir, threads=threads, seed=seed,
+        train_demo_vlm(train_dir, threads=threads, seed=seed, **graded,
                        progress=lambda stage, done, total: print(f"  {stage} {done}/{total}", file=sys.stderr))
     report = read_card(train_dir)["report"]
     return load_demo_vlm(train_dir, threads=threads), {
@@ -124,6 +125,14 @@ def _summary(runs: list[dict[str, Any]]) -> dict[str, Any]:
     return out
 
 
+def _graded_recipe(args: argparse.Namespace) -> dict[str, Any]:
+    """train_demo_vlm's graded-loss arguments from --graded FLOOR,CEILING,WEIGHT (empty: the recipe's own)."""
+    if not args.graded:
+        return {}
+    floor, ceiling, weight = (float(v) for v in args.graded.split(","))
+    return {"graded_range": (floor, ceiling), "graded_weight": weight}
+
+
 def measure(args: argparse.Namespace, train_dir: Path) -> dict[str, Any]:
     """Train or load the VLM(s), render the fresh frames and compute every number of the table."""
     started = time.perf_counter()
@@ -134,7 +143,7 @@ def measure(args: argparse.Namespace, train_dir: Path) -> dict[str, Any]:
     runs = []
     for seed in seeds:
         target = train_dir / f"seed-{seed}" if seed is not None else train_dir
-        scorer, card = _scorer(args.vlm, Path(args.data_dir), target, args.threads, seed or 0)
+        scorer, card = _scorer(args.vlm, Path(args.data_dir), target, args.threads, seed or 0, _graded_recipe(args))
         scenarios = _scenario_rows(scorer, mixed, own)
         for row in scenarios.values():
             row["meets"] = _meets(row)
@@ -143,6 +152,7 @@ def measure(args: argparse.Namespace, train_dir: Path) -> dict[str, Any]:
     return {
         "benchmark": "bench/vlm_confidence.py",
         "vlm": args.vlm, "train_seeds": seeds if args.vlm == "demo" else None,
+        "graded": args.graded or "recipe default",
         "frames": {"seed": args.seed, "size": list(DEFAULT_SIZE), "mixed": args.n_mixed,
                    "fog": args.n_fog, "light_pollution": args.n_glare},
         "targets": TARGETS, "summary": _summary(runs), "runs": runs,
@@ -180,8 +190,15 @@ def main() -> None:
     parser.add_argument("--n-fog", type=int, default=200)
     parser.add_argument("--n-glare", type=int, default=120)
     parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--graded", default="", metavar="FLOOR,CEILING,WEIGHT",
+                        help="train the demo VLMs with these graded C_s targets and loss weight instead of the "
+                        "recipe's (c4l.ml.vlm.graded; how they were chosen: docs/vlm.md)")
     parser.add_argument("--out", default=None)
     args = parser.parse_args()
+    try:
+        _graded_recipe(args)
+    except ValueError:
+        parser.error(f"--graded takes FLOOR,CEILING,WEIGHT as three numbers, got {args.graded!r}")
     with tempfile.TemporaryDirectory(prefix="c4l-vlm-confidence-") as tmp:
         results = measure(args, Path(args.train_dir) if args.train_dir else Path(tmp))
     print(markdown(results))

@@ -27,12 +27,15 @@ from c4l.stack import Stack
 
 def ensure_demo_vlm(data_dir: Path, profile: DemoProfile, console: Console) -> dict[str, Any]:
     """Train the offline demo VLM once (cached under the data dir) and return its card."""
-    from c4l.ml.vlm.demo import read_card, train_demo_vlm
+    from c4l.ml.vlm.demo import is_current_recipe, read_card, train_demo_vlm
     from c4l.ml.vlm.resolve import demo_vlm_dir
 
     target = demo_vlm_dir(data_dir)
     try:
-        return read_card(target)
+        card = read_card(target)
+        if is_current_recipe(card):
+            return card
+        console.print(f"the cached demo VLM in {target} is of an older recipe: retraining it")
     except (FileNotFoundError, OSError, ValueError, KeyError):
         pass
     console.print(f"training the demo VLM on {profile.vlm_images} DriveSynth images (cached in {target}) ...")

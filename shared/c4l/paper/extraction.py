@@ -34,12 +34,15 @@ def resolve_vlm(data_dir: Path, profile: BenchProfile, threads: int, log: Log, *
         scorer = load_vlm(spec, data_dir=data_dir, threads=threads, preprocess=preprocess)
         return scorer, {"kind": parsed.kind, "spec": spec, "vlm_id": scorer.vlm_id, "preprocess": preprocess,
                         "model_name": parsed.model}
-    from c4l.ml.vlm.demo import CARD_FILE, load_demo_vlm, read_card, train_demo_vlm
+    from c4l.ml.vlm.demo import CARD_FILE, is_current_recipe, load_demo_vlm, read_card, train_demo_vlm
     from c4l.ml.vlm.resolve import demo_vlm_dir
 
     target = demo_vlm_dir(data_dir)
     if not (target / CARD_FILE).is_file():
         log(f"no demo VLM in {target}: training one ({profile.vlm_train}) ...")
+        train_demo_vlm(target, threads=threads, **profile.vlm_train)
+    elif not is_current_recipe(read_card(target)):
+        log(f"the demo VLM in {target} is of an older recipe: retraining it ({profile.vlm_train}) ...")
         train_demo_vlm(target, threads=threads, **profile.vlm_train)
     card = read_card(target)
     scorer = load_demo_vlm(target, threads=threads, preprocess=preprocess)

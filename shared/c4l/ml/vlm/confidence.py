@@ -114,17 +114,19 @@ def fit_logit_scale(
     """Temperature scaling for C_s: the logit scale in [low, high] with the least binary log loss.
 
     `similarities` are `scenario_similarities` rows (several scenarios may be stacked), `labels` whether the
-    image truly shows that row's scenario. A log-spaced grid: the loss is smooth in one variable and the
-    grid is deterministic and cheap (n × steps softmaxes).
+    image truly shows that row's scenario, or a soft target in [0, 1] per row. A log-spaced grid: the loss
+    is smooth in one variable and the grid is deterministic and cheap (n × steps softmaxes).
     """
     sims = np.asarray(similarities, dtype=np.float64)
-    truth = np.asarray(labels, dtype=bool).ravel()
+    truth = np.asarray(labels, dtype=np.float64).ravel()
+    if not np.all((truth >= 0) & (truth <= 1)):
+        raise ValueError("labels must be booleans or soft targets in [0, 1]")
     if sims.ndim != 2 or sims.shape[0] != truth.size or truth.size == 0:
         raise ValueError("similarities must be (n, 1 + k) with one label per row")
     best, best_loss = low, np.inf
     for scale in np.geomspace(low, high, steps):
         p = np.clip(_softmax_first(sims, scale), 1e-7, 1 - 1e-7)
-        loss = -np.mean(np.where(truth, np.log(p), np.log1p(-p)))
+        loss = -np.mean(truth * np.log(p) + (1 - truth) * np.log1p(-p))
         if loss < best_loss:
             best, best_loss = float(scale), loss
     return best

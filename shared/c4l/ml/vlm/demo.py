@@ -28,6 +28,15 @@ from c4l.ml.vlm.confidence import (
     fit_logit_scale,
     scenario_similarities,
 )
+from c4l.ml.vlm.graded import (
+    GRADED_CEILING,
+    GRADED_FLOOR,
+    GRADED_WEIGHT,
+    ScenarioPromptTokens,
+    SeverityScale,
+    graded_loss,
+    scenario_targets,
+)
 from c4l.ml.vlm.preprocess import DEFAULT_PREPROCESS
 from c4l.ml.vlm.prompts import BUILTIN_SCENARIOS
 from c4l.ml.vlm.recipe import (
@@ -39,10 +48,12 @@ from c4l.ml.vlm.recipe import (
     DEFAULT_N_IMAGES,
     DEMO_MODEL_CFG,
     DEMO_MODEL_NAME,
+    DEMO_RECIPE,
     TARGET_SCENARIOS,
     WEIGHTS_FILE,
 )
 from c4l.ml.vlm.scorer import VlmScorer, file_sha256, quiet_open_clip, torch_threads
+from c4l.ml.vlm.text_tower import text_features as text_features_of
 
 # Stage callback: (stage, done, total), e.g. ("train", 3, 10) after epoch 3 of 10.
 ProgressFn = Callable[[str, int, int], None]
@@ -171,11 +182,12 @@ class DemoVlmReport:
 
 @dataclass(frozen=True)
 class _CaptionedSet:
-    """Preprocessed pixels, their tokenized captions (a ragged list per image) and true domains."""
+    """Preprocessed pixels, their tokenized captions (a ragged list per image), true domains and C_s targets."""
 
     pixels: torch.Tensor
     captions: list[torch.Tensor]
     domains: list[str]
+    targets: torch.Tensor | None = None  # (n, S) soft targets of the built-in scenarios' C_s (c4l.ml.vlm.graded)
 
 
 def _render(n: int, seed: int, size: tuple[int, int]) -> list[Any]:
@@ -186,12 +198,17 @@ def _render(n: int, seed: int, size: tuple[int, int]) -> list[Any]:
 
 
 def _training_set(
-    samples: Sequence[Any], preprocess: Callable[[Image.Image], torch.Tensor], tokenizer: Callable
+    samples: Sequence[Any], preprocess: Callable[[Image.Image], torch.Tensor], tokenizer: Callable,
+    severity_scale: SeverityScale | None = None,
 ) -> _CaptionedSet:
-    """Run the eval transform once per image and tokenize every caption once, so epochs only do math."""
+    """Run the eval transform once per image and tokenize every caption once, so epochs only do math.
+
+    With a `severity_scale` the set also carries every image's graded C_s targets.
+    """
     pixels = torch.stack([preprocess(Image.fromarray(s.image)) for s in samples])
     captions = [tokenizer(list(s.captions)) for s in samples]
-    return _CaptionedSet(pixels=pixels, captions=captions, domains=[s.domain for s in samples])
+    targets = None if severity_scale is None else torch.from_numpy(scenario_targets(samples, severity_scale))
+    return _CaptionedSet(pixels=pixels, captions=captions, domains=[s.domain for s in samples], targets=targets)
 
 
 def train_contrastive_epoch(
@@ -203,8 +220,16 @@ def train_contrastive_epoch(
     *,
     batch_size: int,
     generator: torch.Generator,
+    prompts: ScenarioPromptTokens | None = None,
+    graded_weight: float = GRADED_WEIGHT,
 ) -> float:
-    """One pass of contrastive (CLIP) training with one random caption per image; returns the mean loss."""
+    """One pass of contrastive (CLIP) training with one random caption per image; returns the mean loss.
+
+    With `prompts` (and `data.targets`) each step adds `graded_weight` × the graded C_s loss
+    (`c4l.ml.vlm.graded.graded_loss`) on the same image features.
+    """
+    if prompts is not None and data.targets is None:
+        raise ValueError("graded training needs the set's C_s targets (a severity scale)")
     model.train()
     order = torch.randperm(len(data.pixels), generator=generator)
     losses = []
@@ -219,6 +244,11 @@ def train_contrastive_epoch(
         texts = torch.stack([data.captions[i][p] for i, p in zip(index.tolist(), picks, strict=True)])
         image_features, text_features, logit_scale = model(images, texts)
         loss = loss_fn(image_features, text_features, logit_scale)
+        if prompts is not None:
+            prompt_features = text_features_of(model, prompts.tokens, normalize=True)
+            loss = loss + graded_weight * graded_loss(
+                image_features, prompt_features, logit_scale, prompts, data.targets[index]
+            )
         optimizer.zero_grad(set_to_none=True)
         loss.backward()
         optimizer.step()
@@ -261,12 +291,15 @@ def evaluate_extraction(
 
 
 def calibrate_logit_scale(
-    scorer: VlmScorer, images: Sequence[np.ndarray], domains: Sequence[str], *, batch_size: int = 64
+    scorer: VlmScorer, images: Sequence[np.ndarray], domains: Sequence[str], *, batch_size: int = 64,
+    targets: np.ndarray | None = None,
 ) -> dict[str, Any]:
     """Temperature scaling on held-out frames: the logit scale whose C_s best predicts the true domain.
 
     One scale for every built-in scenario (each image is a positive of its own domain's scenario and a
     negative of the others'); returns it with the trained scale and the ECE of both on these frames.
+    `targets` (n, S; `graded.scenario_targets`) fits the scale to the graded soft targets instead of the
+    0/1 domain labels; the ECE is always against the true domains.
     """
     embeddings = scorer.encode_images(images, batch_size=batch_size)
     truth = np.asarray(domains)
@@ -276,7 +309,8 @@ def calibrate_logit_scale(
     ])
     labels = np.concatenate([truth == name for name in BUILTIN_SCENARIOS])
     trained = scorer.logit_scale
-    fitted = fit_logit_scale(sims, labels)
+    fit_to = labels if targets is None else np.asarray(targets, np.float64).T.ravel()
+    fitted = fit_logit_scale(sims, fit_to)
 
     def ece(scale: float) -> float:
         logits = scale * sims
@@ -284,7 +318,8 @@ def calibrate_logit_scale(
         return round(expected_calibration_error(weights[:, 0] / weights.sum(axis=1), labels), 4)
 
     return {
-        "method": "temperature scaling (binary log loss over every built-in scenario)",
+        "method": "temperature scaling (binary log loss over every built-in scenario"
+        + (", graded soft targets)" if targets is not None else ")"),
         "n": len(images), "trained_logit_scale": round(trained, 4), "logit_scale": round(fitted, 4),
         "ece_trained": ece(trained), "ece_calibrated": ece(fitted),
     }
@@ -315,6 +350,8 @@ def train_demo_vlm(
     eval_n: int = DEFAULT_EVAL_N,
     eval_seed: int | None = None,
     calibration_n: int = DEFAULT_CALIBRATION_N,
+    graded_weight: float = GRADED_WEIGHT,
+    graded_range: tuple[float, float] = (GRADED_FLOOR, GRADED_CEILING),
     progress: ProgressFn | None = None,
 ) -> DemoVlmReport:
     """Train the demo open_clip model on DriveSynth captions with ClipLoss; write weights + card to out_path.
@@ -324,11 +361,15 @@ def train_demo_vlm(
     eval_n=0 skips it (the demo's quick mode). Before the evaluation the logit scale is calibrated on
     `calibration_n` more fresh mixed frames (seed + 20_000; `calibrate_logit_scale`) and written into the
     weights, so every scorer of this VLM applies it; calibration_n=0 keeps the trained scale.
+    `graded_weight` > 0 adds the graded C_s loss (`c4l.ml.vlm.graded`) to ClipLoss, and the calibration
+    then fits the same soft targets; 0 trains with ClipLoss alone and calibrates on the true domains.
+    `graded_range` is the (floor, ceiling) of the soft targets. Only the defaults are the current recipe.
     """
     if n_images < batch_size:
         raise ValueError(f"n_images ({n_images}) must be at least batch_size ({batch_size})")
-    if epochs < 1 or eval_n < 0 or calibration_n < 0:
-        raise ValueError("epochs must be >= 1, eval_n >= 0 and calibration_n >= 0")
+    if epochs < 1 or eval_n < 0 or calibration_n < 0 or not graded_weight >= 0:
+        raise ValueError("epochs must be >= 1, eval_n >= 0, calibration_n >= 0 and graded_weight >= 0")
+    SeverityScale({}, *graded_range)  # refuses a bad target range before anything is rendered
     out_dir = Path(out_path)
     out_dir.mkdir(parents=True, exist_ok=True)
     eval_seed = seed + 10_000 if eval_seed is None else eval_seed
@@ -345,7 +386,11 @@ def train_demo_vlm(
         tokenizer = open_clip.get_tokenizer(name)
 
         report_progress("data", 0, n_images)
-        data = _training_set(_render(n_images, seed, size), preprocess, tokenizer)
+        samples = _render(n_images, seed, size)
+        severity_scale = SeverityScale.from_samples(samples, *graded_range) if graded_weight > 0 else None
+        data = _training_set(samples, preprocess, tokenizer, severity_scale)
+        del samples
+        prompts = ScenarioPromptTokens.build(tokenizer) if severity_scale is not None else None
         report_progress("data", n_images, n_images)
         data_s = time.perf_counter() - started
 
@@ -358,7 +403,8 @@ def train_demo_vlm(
         loss = float("nan")
         for epoch in range(epochs):
             loss = train_contrastive_epoch(
-                model, data, optimizer, scheduler, loss_fn, batch_size=batch_size, generator=generator
+                model, data, optimizer, scheduler, loss_fn, batch_size=batch_size, generator=generator,
+                prompts=prompts, graded_weight=graded_weight,
             )
             report_progress("train", epoch + 1, epochs)
         train_s = time.perf_counter() - started - data_s
@@ -375,7 +421,10 @@ def train_demo_vlm(
         if calibration_n > 0:
             report_progress("calibrate", 0, calibration_n)
             held_out = _render(calibration_n, seed + 20_000, _default_size())
-            calibration = calibrate_logit_scale(scorer, [s.image for s in held_out], [s.domain for s in held_out])
+            calibration = calibrate_logit_scale(
+                scorer, [s.image for s in held_out], [s.domain for s in held_out],
+                targets=None if severity_scale is None else scenario_targets(held_out, severity_scale),
+            )
             calibration["seed"] = seed + 20_000
             state["logit_scale"] = torch.full_like(state["logit_scale"], math.log(calibration["logit_scale"]))
             _atomic_write(weights, lambda tmp: save_file(state, str(tmp), metadata={"model_name": name}))
@@ -400,7 +449,10 @@ def train_demo_vlm(
         training={
             "data": "DriveSynth mixed (default mix), captions",
             "n_images": n_images, "epochs": epochs, "seed": seed, "size": list(size), "threads": threads,
-            "batch_size": batch_size, "lr": lr, "loss": "open_clip.loss.ClipLoss",
+            "batch_size": batch_size, "lr": lr,
+            "loss": "open_clip.loss.ClipLoss"
+            + (f" + {graded_weight:g} x graded C_s cross-entropy (c4l.ml.vlm.graded: targets "
+               f"{graded_range[0]:g}-{graded_range[1]:g} by severity quantile)" if graded_weight > 0 else ""),
         },
         timing={
             "data_s": round(data_s, 2), "train_s": round(train_s, 2), "eval_s": round(eval_s, 2),
@@ -414,6 +466,10 @@ def train_demo_vlm(
     )
     card = {
         "format": CARD_FORMAT,
+        # recipe 1's graded-free training is still what graded_weight=0 trains; other graded settings are
+        # experiments, not a recipe any cache should take for the current one
+        "recipe": 1 if graded_weight == 0 else DEMO_RECIPE if (graded_weight, tuple(graded_range)) == (
+            GRADED_WEIGHT, (GRADED_FLOOR, GRADED_CEILING)) else "custom",
         "model_name": name,
         "model_cfg": DEMO_MODEL_CFG,
         "weights": WEIGHTS_FILE,
@@ -451,6 +507,11 @@ def read_card(path: str | Path) -> dict[str, Any]:
     if card.get("format") != CARD_FORMAT:
         raise ValueError(f"{card_path}: not a demo VLM card (format {card.get('format')!r})")
     return card
+
+
+def is_current_recipe(card: dict[str, Any]) -> bool:
+    """Whether a demo VLM card was trained by this version's default recipe (`recipe.DEMO_RECIPE`)."""
+    return card.get("recipe", 1) == DEMO_RECIPE
 
 
 def load_demo_vlm(

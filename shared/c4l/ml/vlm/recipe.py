@@ -18,6 +18,10 @@ DEMO_MODEL_CFG: dict[str, Any] = {
 WEIGHTS_FILE = "model.safetensors"
 CARD_FILE = "card.json"
 CARD_FORMAT = "c4l-demo-vlm/1"
+# The training recipe's version, written into every card: `c4l demo` and `c4l bench paper` retrain a cached
+# demo VLM of an older recipe (its scores would not be this recipe's). 1: ClipLoss on degree captions and a
+# calibrated logit scale; 2: plus the graded C_s loss (c4l.ml.vlm.graded). A card without one is recipe 1.
+DEMO_RECIPE = 2
 TARGET_SCENARIOS = ("fog", "light_pollution")
 # What `c4l demo` and `c4l bench paper` train and docs/vlm.md measures (with the degree captions and the
 # calibrated logit scale: fog P 0.98 / R 0.83, light pollution P 0.99 / R 0.89 on 600 fresh images).

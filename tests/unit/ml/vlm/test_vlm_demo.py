@@ -15,12 +15,13 @@ from c4l.ml.vlm.demo import (
     WEIGHTS_FILE,
     DemoVlmReport,
     demo_report,
+    is_current_recipe,
     load_demo_vlm,
     register_demo_config,
     train_demo_vlm,
 )
 from c4l.ml.vlm.prompts import BUILTIN_SCENARIOS
-from c4l.ml.vlm.recipe import demo_vlm_dir
+from c4l.ml.vlm.recipe import DEMO_RECIPE, demo_vlm_dir
 from c4l.ml.vlm.resolve import load_vlm
 from c4l.ml.vlm.scorer import file_sha256
 
@@ -60,6 +61,27 @@ def test_the_calibrated_logit_scale_is_in_the_weights_every_scorer_loads(
     assert 1.0 <= calibration["logit_scale"] <= 100.0
     assert load_demo_vlm(out, threads=1).logit_scale == pytest.approx(calibration["logit_scale"], rel=1e-4)
     assert "calibrated logit scale" in report.summary()
+    assert "graded soft targets" in calibration["method"]  # the default recipe calibrates what it trained
+
+
+def test_the_card_names_the_graded_recipe_and_an_older_card_is_not_current(
+    trained: tuple[Path, DemoVlmReport],
+) -> None:
+    out, report = trained
+    card = json.loads((out / CARD_FILE).read_text())
+    assert card["recipe"] == DEMO_RECIPE and is_current_recipe(card)
+    assert "graded C_s cross-entropy" in report.training["loss"]
+    assert not is_current_recipe({k: v for k, v in card.items() if k != "recipe"})  # written before recipes
+
+
+def test_graded_weight_zero_trains_the_contrastive_recipe_and_a_negative_weight_is_refused(tmp_path: Path) -> None:
+    report = train_demo_vlm(tmp_path / "plain", seed=4, graded_weight=0.0, **{**TINY, "eval_n": 0})
+    card = json.loads((tmp_path / "plain" / CARD_FILE).read_text())
+    assert card["recipe"] == 1 and not is_current_recipe(card)
+    assert report.training["loss"] == "open_clip.loss.ClipLoss"
+    assert "graded" not in report.calibration["method"]
+    with pytest.raises(ValueError, match="graded_weight"):
+        train_demo_vlm(tmp_path / "bad", graded_weight=-1.0, **TINY)
 
 
 def test_report_scores_every_builtin_scenario_on_a_fresh_mixed_set(trained: tuple[Path, DemoVlmReport]) -> None:

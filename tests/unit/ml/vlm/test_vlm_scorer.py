@@ -56,7 +56,10 @@ def test_preprocessing_is_open_clips_eval_transform(
     pixels = torch.stack([preprocess(Image.fromarray(a)) for a in images])
     with torch.inference_mode():
         expected = model.eval().encode_image(pixels, normalize=True).numpy().astype(np.float16)
-    np.testing.assert_array_equal(scorer.encode_images(images), expected)
+    # equal up to one float16 step: the scorer's batches and threads may round one of 896 values the other way
+    # (seen on one machine); a different resize or normalisation moves values by 1e-2, far outside this
+    np.testing.assert_allclose(scorer.encode_images(images).astype(np.float32), expected.astype(np.float32),
+                               rtol=1e-3, atol=1e-5)
 
 
 def test_prompt_ensemble_is_the_renormalised_mean(scorer: VlmScorer) -> None:

@@ -1,0 +1,106 @@
+"""Graded C_s targets: severity quantiles, soft targets per scenario, and a loss that is the scorer's C_s."""
+
+from __future__ import annotations
+
+from types import SimpleNamespace
+
+import numpy as np
+import open_clip
+import pytest
+import torch
+
+from c4l.ml.vlm.confidence import confidence, fit_logit_scale, prompt_ensemble
+from c4l.ml.vlm.graded import (
+    GRADED_CEILING,
+    GRADED_FLOOR,
+    ScenarioPromptTokens,
+    SeverityScale,
+    graded_loss,
+    scenario_targets,
+)
+from c4l.ml.vlm.prompts import BUILTIN_SCENARIOS
+
+
+def _frame(domain: str, **meta: float) -> SimpleNamespace:
+    return SimpleNamespace(domain=domain, meta={"domain": domain, **meta})
+
+
+def test_severity_quantile_is_the_mid_rank_among_the_training_frames() -> None:
+    scale = SeverityScale.from_samples([_frame("fog", beta=b) for b in (0.01, 0.02, 0.02, 0.04)] + [_frame("rain")])
+    assert set(scale.sorted_values) == {"fog"}  # rain has no severity
+    assert scale.quantile("fog", 0.01) == 0.0 and scale.quantile("fog", 0.04) == 1.0
+    assert scale.quantile("fog", 0.02) == pytest.approx(0.5)  # two tied frames share one quantile
+    assert scale.quantile("fog", 0.001) == 0.0 and scale.quantile("fog", 1.0) == 1.0  # outside: clamped
+    assert scale.quantile("fog", 0.03) == pytest.approx(2.5 / 3)  # halfway between the 3rd and 4th
+
+
+def test_targets_grade_the_own_scenario_by_severity_and_zero_every_other() -> None:
+    train = [_frame("fog", beta=b) for b in np.geomspace(0.01, 0.1, 9)]
+    train += [_frame("light_pollution", glare_lift=g) for g in (0.0, 0.1, 0.2)]
+    scale = SeverityScale.from_samples(train)
+    frames = [_frame("fog", beta=0.01), _frame("fog", beta=0.03), _frame("fog", beta=0.1),
+              _frame("light_pollution", glare_lift=0.2), _frame("rain"), _frame("clear", beta=0.001)]
+    targets = scenario_targets(frames, scale)
+    names = list(BUILTIN_SCENARIOS)
+    fog, glare, rain = names.index("fog"), names.index("light_pollution"), names.index("rain")
+    assert targets[0, fog] == pytest.approx(GRADED_FLOOR) and targets[2, fog] == pytest.approx(GRADED_CEILING)
+    assert GRADED_FLOOR < targets[1, fog] < GRADED_CEILING
+    assert targets[3, glare] == pytest.approx(GRADED_CEILING)
+    assert targets[4, rain] == 1.0  # a scenario without a severity keeps the 0/1 label
+    assert not targets[5].any()  # clear is no scenario's positive
+    own = np.zeros_like(targets, dtype=bool)
+    own[[0, 1, 2], fog] = own[3, glare] = own[4, rain] = True
+    assert not targets[~own].any()
+
+
+def test_graded_loss_is_the_cross_entropy_of_the_scorers_confidence() -> None:
+    tokenizer = open_clip.get_tokenizer("ViT-B-32")
+    prompts = ScenarioPromptTokens.build(tokenizer)
+    # every scenario's prompts are rows of the shared table, each prompt tokenized once
+    unique = list(dict.fromkeys(p for s in BUILTIN_SCENARIOS.values() for p in (*s.positive, *s.neutral)))
+    assert prompts.tokens.shape[0] == len(unique)
+    for (name, scenario), pos, neu in zip(BUILTIN_SCENARIOS.items(), prompts.positive, prompts.neutral,
+                                          strict=True):
+        assert [unique[i] for i in pos.tolist()] == list(scenario.positive), name
+        assert [unique[i] for i in neu.tolist()] == list(scenario.neutral), name
+
+    gen = torch.Generator().manual_seed(0)
+    text = torch.nn.functional.normalize(torch.randn(len(unique), 16, generator=gen, dtype=torch.float64), dim=-1)
+    images = torch.nn.functional.normalize(torch.randn(5, 16, generator=gen, dtype=torch.float64), dim=-1)
+    targets = torch.rand(5, len(BUILTIN_SCENARIOS), generator=gen, dtype=torch.float64)
+    scale = 7.5
+    loss = graded_loss(images, text, torch.tensor(scale, dtype=torch.float64), prompts, targets)
+
+    expected = []
+    for j, (pos, neu) in enumerate(zip(prompts.positive, prompts.neutral, strict=True)):
+        c = confidence(images.numpy(), prompt_ensemble(text[pos].numpy()), text[neu].numpy(), scale)
+        y = targets[:, j].numpy()
+        expected.append(-np.mean(y * np.log(c) + (1 - y) * np.log1p(-c)))
+    assert float(loss) == pytest.approx(float(np.mean(expected)), rel=1e-4)
+
+
+def test_graded_loss_sends_gradient_to_both_towers_and_the_scale() -> None:
+    tokenizer = open_clip.get_tokenizer("ViT-B-32")
+    prompts = ScenarioPromptTokens.build(tokenizer)
+    text = torch.randn(prompts.tokens.shape[0], 8, requires_grad=True)
+    images = torch.randn(4, 8, requires_grad=True)
+    log_scale = torch.tensor(2.0, requires_grad=True)
+    targets = torch.full((4, len(BUILTIN_SCENARIOS)), 0.7)
+    graded_loss(torch.nn.functional.normalize(images, dim=-1), torch.nn.functional.normalize(text, dim=-1),
+                log_scale.exp(), prompts, targets).backward()
+    assert images.grad.abs().sum() > 0 and text.grad.abs().sum() > 0 and log_scale.grad != 0
+
+
+def test_temperature_scaling_fits_soft_targets_and_refuses_values_outside_0_1() -> None:
+    rng = np.random.default_rng(0)
+    sims = np.stack([rng.uniform(-0.3, 0.3, 400), np.zeros(400)], axis=1)
+    soft = 1.0 / (1.0 + np.exp(-6.0 * sims[:, 0]))  # exactly C_s at scale 6
+    assert fit_logit_scale(sims, soft) == pytest.approx(6.0, rel=0.02)
+    with pytest.raises(ValueError, match=r"\[0, 1\]"):
+        fit_logit_scale(sims, soft + 1.0)
+
+
+@pytest.mark.parametrize("floor, ceiling", [(0.4, 0.9), (0.9, 0.8), (0.8, 1.0)])
+def test_a_target_range_that_could_not_be_extracted_or_reached_is_refused(floor: float, ceiling: float) -> None:
+    with pytest.raises(ValueError, match="0.5 < floor <= ceiling < 1"):
+        SeverityScale({}, floor, ceiling)
