@@ -23,8 +23,9 @@ CARD_FORMAT = "c4l-demo-vlm/1"
 # calibrated logit scale; 2: plus the graded C_s loss (c4l.ml.vlm.graded). A card without one is recipe 1.
 DEMO_RECIPE = 2
 TARGET_SCENARIOS = ("fog", "light_pollution")
-# What `c4l demo` and `c4l bench paper` train and docs/vlm.md measures (with the degree captions and the
-# calibrated logit scale: fog P 0.98 / R 0.83, light pollution P 0.99 / R 0.89 on 600 fresh images).
+# What `c4l demo` and `c4l bench paper` train and docs/vlm.md measures (degree captions, the graded C_s loss,
+# the calibrated logit scale: fog P 1.00 / R 0.94, light pollution P 0.99 / R 0.91 on 600 fresh images, the
+# mean of three trainings).
 DEFAULT_N_IMAGES = 900
 DEFAULT_EPOCHS = 12
 DEFAULT_EVAL_N = 600
