@@ -15,12 +15,9 @@ from typing import Any
 import numpy as np
 import open_clip
 import torch
-from open_clip.loss import ClipLoss
-from PIL import Image
 from safetensors.torch import save_file
 
 from c4l import __version__
-from c4l.ml.engine import build_scheduler
 from c4l.ml.precision import DEFAULT_PRECISION
 from c4l.ml.vlm.confidence import (
     expected_calibration_error,
@@ -28,13 +25,13 @@ from c4l.ml.vlm.confidence import (
     fit_logit_scale,
     scenario_similarities,
 )
+from c4l.ml.vlm.demo_training import captioned_set, fit_demo_vlm, loss_description, recipe_number
 from c4l.ml.vlm.graded import (
     GRADED_CEILING,
     GRADED_FLOOR,
     GRADED_WEIGHT,
     ScenarioPromptTokens,
     SeverityScale,
-    graded_loss,
     scenario_targets,
 )
 from c4l.ml.vlm.preprocess import DEFAULT_PREPROCESS
@@ -53,7 +50,6 @@ from c4l.ml.vlm.recipe import (
     WEIGHTS_FILE,
 )
 from c4l.ml.vlm.scorer import VlmScorer, file_sha256, quiet_open_clip, torch_threads
-from c4l.ml.vlm.text_tower import text_features as text_features_of
 
 # Stage callback: (stage, done, total), e.g. ("train", 3, 10) after epoch 3 of 10.
 ProgressFn = Callable[[str, int, int], None]
@@ -180,94 +176,11 @@ class DemoVlmReport:
         return "\n".join(lines)
 
 
-@dataclass(frozen=True)
-class _CaptionedSet:
-    """Preprocessed pixels, their tokenized captions (a ragged list per image), true domains and C_s targets."""
-
-    pixels: torch.Tensor
-    captions: list[torch.Tensor]
-    domains: list[str]
-    targets: torch.Tensor | None = None  # (n, S) soft targets of the built-in scenarios' C_s (c4l.ml.vlm.graded)
-
-
 def _render(n: int, seed: int, size: tuple[int, int]) -> list[Any]:
     """A mixed DriveSynth set (imported lazily: DriveSynth is only needed to train or evaluate)."""
     from c4l.ml.synth import generate
 
     return generate("mixed", n, seed, size=size)
-
-
-def _training_set(
-    samples: Sequence[Any], preprocess: Callable[[Image.Image], torch.Tensor], tokenizer: Callable,
-    severity_scale: SeverityScale | None = None,
-) -> _CaptionedSet:
-    """Run the eval transform once per image and tokenize every caption once, so epochs only do math.
-
-    With a `severity_scale` the set also carries every image's graded C_s targets.
-    """
-    pixels = torch.stack([preprocess(Image.fromarray(s.image)) for s in samples])
-    captions = [tokenizer(list(s.captions)) for s in samples]
-    targets = None if severity_scale is None else torch.from_numpy(scenario_targets(samples, severity_scale))
-    return _CaptionedSet(pixels=pixels, captions=captions, domains=[s.domain for s in samples], targets=targets)
-
-
-def train_contrastive_epoch(
-    model: torch.nn.Module,
-    data: _CaptionedSet,
-    optimizer: torch.optim.Optimizer,
-    scheduler: torch.optim.lr_scheduler.LRScheduler,
-    loss_fn: ClipLoss,
-    *,
-    batch_size: int,
-    generator: torch.Generator,
-    prompts: ScenarioPromptTokens | None = None,
-    graded_weight: float = GRADED_WEIGHT,
-) -> float:
-    """One pass of contrastive (CLIP) training with one random caption per image; returns the mean loss.
-
-    With `prompts` (and `data.targets`) each step adds `graded_weight` × the graded C_s loss
-    (`c4l.ml.vlm.graded.graded_loss`) on the same image features.
-    """
-    if prompts is not None and data.targets is None:
-        raise ValueError("graded training needs the set's C_s targets (a severity scale)")
-    model.train()
-    order = torch.randperm(len(data.pixels), generator=generator)
-    losses = []
-    # drop the ragged last batch: a contrastive batch of a handful of pairs is mostly noise
-    for start in range(0, len(order) - batch_size + 1, batch_size):
-        index = order[start : start + batch_size]
-        images = data.pixels[index]
-        # horizontal flip keeps every caption true (no caption says left or right)
-        flip = torch.rand(len(index), generator=generator) < 0.5
-        images = torch.where(flip[:, None, None, None], images.flip(-1), images)
-        picks = [int(torch.randint(len(data.captions[i]), (1,), generator=generator)) for i in index.tolist()]
-        texts = torch.stack([data.captions[i][p] for i, p in zip(index.tolist(), picks, strict=True)])
-        image_features, text_features, logit_scale = model(images, texts)
-        loss = loss_fn(image_features, text_features, logit_scale)
-        if prompts is not None:
-            prompt_features = text_features_of(model, prompts.tokens, normalize=True)
-            loss = loss + graded_weight * graded_loss(
-                image_features, prompt_features, logit_scale, prompts, data.targets[index]
-            )
-        optimizer.zero_grad(set_to_none=True)
-        loss.backward()
-        optimizer.step()
-        scheduler.step()
-        with torch.no_grad():
-            # CLIP's clamp: a temperature above 100 makes training unstable
-            model.logit_scale.clamp_(0, math.log(100))
-        losses.append(loss.item())
-    return float(np.mean(losses)) if losses else float("nan")
-
-
-def _optimizer(model: torch.nn.Module, lr: float, weight_decay: float) -> torch.optim.AdamW:
-    """AdamW without decay on gains, biases and logit_scale, as open_clip's training script does."""
-    decay, no_decay = [], []
-    for name, param in model.named_parameters():
-        exclude = param.ndim < 2 or "bn" in name or "ln" in name or "bias" in name or "logit_scale" in name
-        (no_decay if exclude else decay).append(param)
-    groups = [{"params": decay, "weight_decay": weight_decay}, {"params": no_decay, "weight_decay": 0.0}]
-    return torch.optim.AdamW(groups, lr=lr, betas=(0.9, 0.98), eps=1e-6)
 
 
 def evaluate_extraction(
@@ -388,25 +301,16 @@ def train_demo_vlm(
         report_progress("data", 0, n_images)
         samples = _render(n_images, seed, size)
         severity_scale = SeverityScale.from_samples(samples, *graded_range) if graded_weight > 0 else None
-        data = _training_set(samples, preprocess, tokenizer, severity_scale)
+        data = captioned_set(samples, preprocess, tokenizer, severity_scale)
         del samples
         prompts = ScenarioPromptTokens.build(tokenizer) if severity_scale is not None else None
         report_progress("data", n_images, n_images)
         data_s = time.perf_counter() - started
 
-        optimizer = _optimizer(model, lr, weight_decay=0.1)
-        loss_fn = ClipLoss()
-        generator = torch.Generator().manual_seed(seed)
-        total_steps = epochs * (n_images // batch_size)
-        # the detectors' schedule: linear warm-up over the first 5% of steps, then cosine to zero
-        scheduler = build_scheduler(optimizer, total_steps=total_steps, warmup_steps=max(1, total_steps // 20))
-        loss = float("nan")
-        for epoch in range(epochs):
-            loss = train_contrastive_epoch(
-                model, data, optimizer, scheduler, loss_fn, batch_size=batch_size, generator=generator,
-                prompts=prompts, graded_weight=graded_weight,
-            )
-            report_progress("train", epoch + 1, epochs)
+        loss = fit_demo_vlm(
+            model, data, epochs=epochs, batch_size=batch_size, lr=lr, seed=seed, prompts=prompts,
+            graded_weight=graded_weight, on_epoch=lambda done: report_progress("train", done, epochs),
+        )
         train_s = time.perf_counter() - started - data_s
         # CPU seconds next to wall seconds: on a shared machine the wall clock mostly measures the neighbours
         train_cpu_s = time.process_time() - cpu_started
@@ -420,14 +324,8 @@ def train_demo_vlm(
         calibration = None
         if calibration_n > 0:
             report_progress("calibrate", 0, calibration_n)
-            held_out = _render(calibration_n, seed + 20_000, _default_size())
-            calibration = calibrate_logit_scale(
-                scorer, [s.image for s in held_out], [s.domain for s in held_out],
-                targets=None if severity_scale is None else scenario_targets(held_out, severity_scale),
-            )
-            calibration["seed"] = seed + 20_000
-            state["logit_scale"] = torch.full_like(state["logit_scale"], math.log(calibration["logit_scale"]))
-            _atomic_write(weights, lambda tmp: save_file(state, str(tmp), metadata={"model_name": name}))
+            calibration = _calibrate_into_weights(scorer, weights, state, name, calibration_n, seed + 20_000,
+                                                  severity_scale)
             scorer = scorer_from_weights(weights, name, threads=threads)
             report_progress("calibrate", calibration_n, calibration_n)
 
@@ -449,10 +347,7 @@ def train_demo_vlm(
         training={
             "data": "DriveSynth mixed (default mix), captions",
             "n_images": n_images, "epochs": epochs, "seed": seed, "size": list(size), "threads": threads,
-            "batch_size": batch_size, "lr": lr,
-            "loss": "open_clip.loss.ClipLoss"
-            + (f" + {graded_weight:g} x graded C_s cross-entropy (c4l.ml.vlm.graded: targets "
-               f"{graded_range[0]:g}-{graded_range[1]:g} by severity quantile)" if graded_weight > 0 else ""),
+            "batch_size": batch_size, "lr": lr, "loss": loss_description(graded_weight, graded_range),
         },
         timing={
             "data_s": round(data_s, 2), "train_s": round(train_s, 2), "eval_s": round(eval_s, 2),
@@ -466,10 +361,7 @@ def train_demo_vlm(
     )
     card = {
         "format": CARD_FORMAT,
-        # recipe 1's graded-free training is still what graded_weight=0 trains; other graded settings are
-        # experiments, not a recipe any cache should take for the current one
-        "recipe": 1 if graded_weight == 0 else DEMO_RECIPE if (graded_weight, tuple(graded_range)) == (
-            GRADED_WEIGHT, (GRADED_FLOOR, GRADED_CEILING)) else "custom",
+        "recipe": recipe_number(graded_weight, graded_range),
         "model_name": name,
         "model_cfg": DEMO_MODEL_CFG,
         "weights": WEIGHTS_FILE,
@@ -482,6 +374,26 @@ def train_demo_vlm(
     # the card goes last: its presence marks a complete, usable cache entry
     _atomic_write(out_dir / CARD_FILE, lambda tmp: tmp.write_text(json.dumps(card, indent=2)))
     return report
+
+
+def _calibrate_into_weights(
+    scorer: VlmScorer, weights: Path, state: dict[str, torch.Tensor], model_name: str, n: int, seed: int,
+    severity_scale: SeverityScale | None,
+) -> dict[str, Any]:
+    """Calibrate the logit scale on n fresh mixed frames of `seed` and rewrite the weights with it.
+
+    With a `severity_scale` the scale fits the graded soft targets (the recipe's own), else the 0/1 domains.
+    Returns the calibration record for the card.
+    """
+    held_out = _render(n, seed, _default_size())
+    calibration = calibrate_logit_scale(
+        scorer, [s.image for s in held_out], [s.domain for s in held_out],
+        targets=None if severity_scale is None else scenario_targets(held_out, severity_scale),
+    )
+    calibration["seed"] = seed
+    state["logit_scale"] = torch.full_like(state["logit_scale"], math.log(calibration["logit_scale"]))
+    _atomic_write(weights, lambda tmp: save_file(state, str(tmp), metadata={"model_name": model_name}))
+    return calibration
 
 
 def _default_size() -> tuple[int, int]:

@@ -104,3 +104,15 @@ def test_temperature_scaling_fits_soft_targets_and_refuses_values_outside_0_1() 
 def test_a_target_range_that_could_not_be_extracted_or_reached_is_refused(floor: float, ceiling: float) -> None:
     with pytest.raises(ValueError, match="0.5 < floor <= ceiling < 1"):
         SeverityScale({}, floor, ceiling)
+
+
+def test_the_card_recipe_is_current_only_for_the_default_graded_settings() -> None:
+    from c4l.ml.vlm.demo_training import recipe_number
+    from c4l.ml.vlm.graded import GRADED_WEIGHT
+    from c4l.ml.vlm.recipe import DEMO_RECIPE
+
+    defaults = (GRADED_FLOOR, GRADED_CEILING)
+    assert recipe_number(GRADED_WEIGHT, defaults) == DEMO_RECIPE
+    assert recipe_number(0.0, defaults) == 1  # ClipLoss alone: recipe 1
+    assert recipe_number(GRADED_WEIGHT, (0.8, 0.99)) == "custom"  # an experiment, never a cache's recipe
+    assert recipe_number(GRADED_WEIGHT + 1, defaults) == "custom"
