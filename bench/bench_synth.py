@@ -1,17 +1,19 @@
 """DriveSynth speed: images per second per core, in memory and with PNG writing, per domain, against 200/s.
 
-    .venv/bin/python bench/bench_synth.py [--n 200] [--size 320x192] [--repeats 3]
+    .venv/bin/python bench/bench_synth.py [--n 200] [--size 320x192] [--repeats 3] [--out docs/results/bench-synth.json]
 
 One process, one thread (OpenCV and torch capped at 1): images/s = images / CPU seconds of this process, so
 the number is per core and holds on a machine shared with other jobs; wall-clock rates are printed beside
 it. Every domain runs in the same process, round-robin over the repeats (so a burst of load elsewhere hits
-every domain alike), and each row prints its ratio to the 200 images/s/core target (issue 18.4).
+every domain alike), and each row prints its ratio to the 200 images/s/core target (issue 18.4). With --out,
+the target recorded is the slowest domain's rate in each repeat (the median over repeats is the one judged).
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import sys
 import tempfile
 import time
 from collections.abc import Callable
@@ -22,6 +24,9 @@ import numpy as np
 
 from c4l.ml.synth import DOMAINS, MIXED, generate, parse_size, rasterize, sample_scene, write_dataset
 from c4l.ml.synth.writer import encode_png
+
+sys.path.insert(0, str(Path(__file__).parent))
+from result_file import BenchResult  # noqa: E402
 
 TARGET = 200.0  # images/s per core at 320x192, in memory, for every domain (issue 18.4)
 
@@ -53,7 +58,9 @@ def main() -> None:
     parser.add_argument("--n", type=int, default=200, help="images per measurement")
     parser.add_argument("--size", default="320x192")
     parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--out", type=Path, default=None, help="write the result file (docs/results/bench-synth.json)")
     args = parser.parse_args()
+    result = BenchResult("bench_synth")
     _single_thread()
     size = parse_size(args.size)
     n = args.n
@@ -73,9 +80,13 @@ def main() -> None:
 
     domains = (*DOMAINS, MIXED)
     best = {d: (float("inf"), float("inf")) for d in domains}
+    slowest_per_repeat = []
     for _ in range(args.repeats):  # round-robin: every domain sees the same spells of outside load
+        this_repeat = {}
         for d in domains:
-            best[d] = min(best[d], _timed(lambda d=d: generate(d, n, 1, size)))
+            this_repeat[d] = _timed(lambda d=d: generate(d, n, 1, size))
+            best[d] = min(best[d], this_repeat[d])
+        slowest_per_repeat.append(min(n / cpu for cpu, _ in this_repeat.values()))
     rates = {d: row(f"generate {d}", *best[d], n, target=True) for d in domains}
 
     rng = np.random.default_rng(0)
@@ -105,6 +116,17 @@ def main() -> None:
         + f"\nmixed with PNG + JSON writing: {written:.0f} img/s per core ({written / mixed:.2f} x in-memory), "
         f"{mb / n * 1024:.0f} KiB per image on disk"
     )
+    per_domain = ", ".join(f"{d} {rates[d]:.0f}" for d in domains)
+    result.add(
+        f"DriveSynth {size[0]}x{size[1]} in memory, slowest domain of each repeat, images per CPU second "
+        f"({n} images per domain, 1 thread)",
+        slowest_per_repeat,
+        goal=TARGET,
+        unit="img/s",
+        note=f"best per domain: {per_domain}; mixed with PNG + JSON writing {written:.0f}",
+    )
+    result.write(args.out, {"best_img_per_cpu_s": {d: round(rates[d], 1) for d in domains},
+                            "write_dataset_mixed_img_per_cpu_s": round(written, 1)})
 
 
 if __name__ == "__main__":

@@ -23,35 +23,34 @@ def _window_quads(scene: Scene, bs: list[Building]) -> tuple[np.ndarray, np.ndar
     same windows are lit in every rendering of a scene.
     """
     cam = scene.camera
-    x = np.array([b.x for b in bs])
-    z0 = np.array([b.z0 for b in bs])
-    floor = np.array([b.floor for b in bs])
-    spacing = np.array([b.spacing for b in bs])
-    z_end = np.minimum(np.array([b.z1 for b in bs]) - 1.8, np.sqrt(cam.focal * np.abs(x) * 1.2))
-    floors = np.maximum(np.ceil((np.array([b.height for b in bs]) - 3.2) / floor), 0).astype(int)
+    x, z0, z1, floor, spacing, height = np.array([(b.x, b.z0, b.z1, b.floor, b.spacing, b.height) for b in bs]).T
+    z_end = np.minimum(z1 - 1.8, np.sqrt(cam.focal * np.abs(x) * 1.2))
+    floors = np.maximum(np.ceil((height - 3.2) / floor), 0).astype(int)
     cols = np.maximum(np.ceil((z_end - z0 - 1.0) / spacing), 0).astype(int)
     count = floors * cols
-    if count.sum() == 0:
+    total = int(count.sum())
+    if total == 0:
         return np.zeros((0, 4, 2), np.int32), np.zeros(0, int), np.zeros(0, bool)
     owner = np.repeat(np.arange(len(bs)), count)
-    j = np.arange(count.sum()) - np.repeat(np.cumsum(count) - count, count)
+    j = np.arange(total) - np.repeat(np.cumsum(count) - count, count)
     ky, kz = j // cols[owner], j % cols[owner]
     y = 1.2 + ky * floor[owner]
     z = z0[owner] + 1.0 + kz * spacing[owner]
     xo = x[owner]
     u0, u1 = cam.u(xo, z), cam.u(xo, z + 1.2)
-    pts = np.stack(
-        [
-            np.stack([u0, cam.v(y, z)], 1),
-            np.stack([u0, cam.v(y + 1.5, z)], 1),
-            np.stack([u1, cam.v(y + 1.5, z + 1.2)], 1),
-            np.stack([u1, cam.v(y, z + 1.2)], 1),
-        ],
-        axis=1,
-    )
+    # corners (u0, bottom), (u0, top), (u1, top far), (u1, bottom far), written in place: a stack per corner
+    # cost more than the arithmetic at a few hundred windows
+    pts = np.empty((total, 4, 2))
+    pts[:, 0, 0] = pts[:, 1, 0] = u0
+    pts[:, 2, 0] = pts[:, 3, 0] = u1
+    pts[:, 0, 1] = cam.v(y, z)
+    pts[:, 1, 1] = cam.v(y + 1.5, z)
+    pts[:, 2, 1] = cam.v(y + 1.5, z + 1.2)
+    pts[:, 3, 1] = cam.v(y, z + 1.2)
     key = (ky * 7919 + kz * 104729 + owner * 1299709 + scene.texture_seed) % 1000003
     lit = (key * 2654435761 % 4294967296) / 4294967296.0 < scene.lit_windows
-    return np.round(pts * ONE).astype(np.int32), owner, lit
+    pts *= ONE
+    return np.rint(pts, out=pts).astype(np.int32), owner, lit
 
 
 def draw_buildings(scene: Scene, albedo: np.ndarray, material: np.ndarray, zbuf: np.ndarray) -> None:
@@ -107,10 +106,14 @@ def draw_buildings(scene: Scene, albedo: np.ndarray, material: np.ndarray, zbuf:
     glass = np.array([b.glass for b in bs], np.float32)[:, None] * np.array(GLASS_TINT, np.float32)
     # end face in shade; the far facade takes the mean colour of its unresolved windows
     table = np.stack([0.72 * colour, colour, 0.78 * colour + 0.22 * glass, glass, glass], axis=1)  # (n, 5, 3)
-    colours = cv2.merge([lut(table[:, :, c]) for c in range(3)])
-    cv2.copyTo(colours, (codes > 0).view(np.uint8), albedo[r0:r1, c0:c1])
+    # one three-channel lookup on the codes in three channels: a third of the passes of a lookup per channel
+    rgb_table = np.zeros((256, 1, 3), np.float32)
+    rgb_table[1 : 5 * len(bs) + 1, 0] = table.reshape(-1, 3)
+    colours = cv2.LUT(cv2.cvtColor(codes, cv2.COLOR_GRAY2RGB), rgb_table)
+    painted = cv2.compare(codes, 0, cv2.CMP_GT)
+    cv2.copyTo(colours, painted, albedo[r0:r1, c0:c1])
     materials = np.array([mat.FACADE] * 3 + [mat.WINDOW, mat.LIT_WINDOW], np.uint8)
-    np.copyto(material[r0:r1, c0:c1], lut(np.tile(materials, len(bs)), np.uint8), where=codes > 0)
+    cv2.copyTo(lut(np.tile(materials, len(bs)), np.uint8), painted, material[r0:r1, c0:c1])
     # depth: on the plane x = X, z = f |X| / |u - cx|; clipping to [z0, z1] also gives the end face (the
     # columns beyond the facade's near edge) its constant depth z0
     f32 = np.float32
@@ -121,4 +124,4 @@ def draw_buildings(scene: Scene, albedo: np.ndarray, material: np.ndarray, zbuf:
         lut(np.repeat(z0, 5)),
         lut(np.repeat(np.maximum(z1, z0), 5)),
     )
-    np.copyto(zbuf[r0:r1, c0:c1], np.minimum(z, f32(SKY_DEPTH * 0.99)), where=codes > 0)
+    cv2.copyTo(np.minimum(z, f32(SKY_DEPTH * 0.99)), painted, zbuf[r0:r1, c0:c1])

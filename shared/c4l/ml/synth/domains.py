@@ -313,8 +313,9 @@ def _ground_mask(raster: Raster) -> np.ndarray:
 
 def _reflect(albedo: np.ndarray, factor: np.ndarray, rgb: tuple[float, ...] = (1.0, 1.0, 1.0)) -> np.ndarray:
     """albedo * factor * rgb for a per-pixel (H, W) factor and a per-channel rgb, in one full-frame multiply."""
-    k = [factor * np.float32(c) for c in rgb[:3]] if rgb[:3] != (1.0, 1.0, 1.0) else [factor] * 3
-    return cv2.multiply(albedo, cv2.merge(k))
+    if rgb[:3] == (1.0, 1.0, 1.0):
+        return cv2.multiply(albedo, optics.rgb3(factor))
+    return cv2.multiply(albedo, cv2.merge([factor * np.float32(c) for c in rgb[:3]]))
 
 
 def _shading(raster: Raster, shadow: float, darken: np.ndarray | None = None) -> np.ndarray:

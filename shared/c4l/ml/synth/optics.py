@@ -10,8 +10,11 @@ import numpy as np
 
 
 def rgb3(plane: np.ndarray) -> np.ndarray:
-    """(H, W) plane as an (H, W, 3) image; same-shape numpy ops are far faster than (H, W, 1) broadcasts."""
-    return cv2.merge([plane, plane, plane])
+    """(H, W) plane as an (H, W, 3) image; same-shape numpy ops are far faster than (H, W, 1) broadcasts.
+
+    A grey-to-RGB conversion copies the plane into each channel, as a merge of three would, at half its cost.
+    """
+    return cv2.cvtColor(plane, cv2.COLOR_GRAY2RGB)
 
 
 def _scalar(rgb: tuple[float, ...] | np.ndarray) -> tuple[float, float, float, float]:

@@ -162,8 +162,9 @@ def _draw_sprites(
         if sp.instance:
             rois[k] = (x0, y0, x1, y1)
             if (x0, y0, x1, y1) == (u0, v0, u0 + cw, v0 + ch):  # all on screen, and nothing nearer drawn yet
-                code = view[..., 3]
-                areas[k] = max(int(np.count_nonzero((code >= TAG * tag) & (code < TAG * (tag + 1)))), 1)
+                # codes are whole numbers: this sprite's run from TAG * tag to TAG * tag + 15, both inclusive
+                mine = cv2.inRange(cv2.extractChannel(view, 3), TAG * tag, TAG * tag + TAG - 1)
+                areas[k] = max(cv2.countNonZero(mine), 1)
             else:  # cropped by the frame: the silhouette's full area needs its own canvas
                 own = np.full((ch, cw, 4), mat.EMPTY, np.float32)
                 sp.draw(Pen(own, s, u_left - u0, v_base - v0, sp.size[0], sp.mirror), sp.item)

@@ -27,27 +27,34 @@ def object_visibility(image: np.ndarray, instances: np.ndarray, boxes: np.ndarra
 
     `instances` holds i + 1 on the visible pixels of box i (SynthSample.instances); a box with no unlabelled
     pixels around it (an object framed by others) is measured against every pixel around it that is not its own.
-    Everything is computed on each box's own region (boxes cover a small part of the frame).
+    Everything but the luma and the saturation mask is computed on each box's own region.
     """
     if len(boxes) == 0:
         return []
     h, w = instances.shape
-    any_saturated = cv2.minMaxLoc(image.reshape(h, -1))[1] >= 255  # most frames of most domains: none
+    saturated = None  # most frames of most domains have no pixel at 255
+    if cv2.minMaxLoc(image.reshape(h, -1))[1] >= 255:
+        # a pixel with any channel at 255: OpenCV passes over the frame once, where numpy's any() over the
+        # channel axis costs about 1 ms; the luma of the 0/255 channel mask is > 0 exactly where one is set
+        at_255 = cv2.compare(image.reshape(h, -1), 254, cv2.CMP_GT).reshape(image.shape)
+        saturated = cv2.cvtColor(at_255, cv2.COLOR_RGB2GRAY)
+    luma = cv2.cvtColor(image, cv2.COLOR_RGB2GRAY)  # per pixel, so one pass serves every box's ring
     out = []
     for i, box in enumerate(np.asarray(boxes).tolist()):
         x0, y0, x1, y1 = int(box[0]), int(box[1]), math.ceil(box[2]), math.ceil(box[3])
         ring = (slice(max(y0 - RING, 0), min(y1 + RING, h)), slice(max(x0 - RING, 0), min(x1 + RING, w)))
-        ids, lum = instances[ring], cv2.cvtColor(image[ring], cv2.COLOR_RGB2GRAY)
+        ids, lum = instances[ring], luma[ring]
         own = (ids == i + 1).view(np.uint8)
         around = (ids == 0).view(np.uint8)
         if not around.any():
             around = 1 - own
         lo = cv2.mean(lum, mask=own)[0] if own.any() else cv2.mean(lum)[0]
         ls = max(cv2.mean(lum, mask=around)[0] if around.any() else lo, _FLOOR)
-        inside = image[y0:y1, x0:x1]
         share = 0.0
-        if any_saturated and inside.size:
-            share = np.count_nonzero((inside == 255).any(axis=2)) / (inside.shape[0] * inside.shape[1])
+        inside = saturated[y0:y1, x0:x1] if saturated is not None else None
+        if inside is not None and inside.size:
+            # numpy's float64, as before: its round() (scale, rint) is what the stored metadata holds
+            share = np.float64(cv2.countNonZero(inside)) / inside.size
         out.append({"contrast": round(abs(lo - ls) / ls, 4), "saturated_fraction": round(share, 4)})
     return out
 
