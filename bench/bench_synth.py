@@ -60,7 +60,7 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--out", type=Path, default=None, help="write the result file (docs/results/bench-synth.json)")
     args = parser.parse_args()
-    result = BenchResult("bench_synth")
+    result = BenchResult("synth")
     _single_thread()
     size = parse_size(args.size)
     n = args.n
