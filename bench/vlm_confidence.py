@@ -2,7 +2,7 @@
 
     .venv/bin/python bench/vlm_confidence.py [--vlm demo] [--train-seeds 0,1,2] [--data-dir var]
         [--train-dir DIR] [--seed 30000] [--n-mixed 600] [--n-fog 200] [--n-glare 120] [--threads 1]
-        [--graded FLOOR,CEILING,WEIGHT] [--out docs/results/vlm-confidence.json]
+        [--graded FLOOR,CEILING,WEIGHT[,RANK]] [--out docs/results/vlm-confidence.json]
 
 With the default `--vlm demo` one demo VLM per training seed is trained into --train-dir/seed-N (default a
 fresh temp dir, so the numbers are those of the current recipe: captions that name the degree, the graded
@@ -126,11 +126,19 @@ def _summary(runs: list[dict[str, Any]]) -> dict[str, Any]:
 
 
 def _graded_recipe(args: argparse.Namespace) -> dict[str, Any]:
-    """train_demo_vlm's graded-loss arguments from --graded FLOOR,CEILING,WEIGHT (empty: the recipe's own)."""
+    """train_demo_vlm's graded-loss arguments from --graded FLOOR,CEILING,WEIGHT[,RANK] (empty: the recipe's own).
+
+    Without RANK the ranking term keeps the recipe's weight; RANK 0 trains recipe 2's cross-entropy alone.
+    """
     if not args.graded:
         return {}
-    floor, ceiling, weight = (float(v) for v in args.graded.split(","))
-    return {"graded_range": (floor, ceiling), "graded_weight": weight}
+    values = [float(v) for v in args.graded.split(",")]
+    if len(values) not in (3, 4):
+        raise ValueError("three or four numbers")
+    recipe: dict[str, Any] = {"graded_range": (values[0], values[1]), "graded_weight": values[2]}
+    if len(values) == 4:
+        recipe["rank_weight"] = values[3]
+    return recipe
 
 
 def measure(args: argparse.Namespace, train_dir: Path) -> dict[str, Any]:
@@ -190,15 +198,15 @@ def main() -> None:
     parser.add_argument("--n-fog", type=int, default=200)
     parser.add_argument("--n-glare", type=int, default=120)
     parser.add_argument("--threads", type=int, default=1)
-    parser.add_argument("--graded", default="", metavar="FLOOR,CEILING,WEIGHT",
-                        help="train the demo VLMs with these graded C_s targets and loss weight instead of the "
-                        "recipe's (c4l.ml.vlm.graded; how they were chosen: docs/vlm.md)")
+    parser.add_argument("--graded", default="", metavar="FLOOR,CEILING,WEIGHT[,RANK]",
+                        help="train the demo VLMs with these graded C_s targets, loss weight and ranking weight "
+                        "instead of the recipe's (c4l.ml.vlm.graded; how they were chosen: docs/vlm.md)")
     parser.add_argument("--out", default=None)
     args = parser.parse_args()
     try:
         _graded_recipe(args)
     except ValueError:
-        parser.error(f"--graded takes FLOOR,CEILING,WEIGHT as three numbers, got {args.graded!r}")
+        parser.error(f"--graded takes FLOOR,CEILING,WEIGHT[,RANK] as three or four numbers, got {args.graded!r}")
     with tempfile.TemporaryDirectory(prefix="c4l-vlm-confidence-") as tmp:
         results = measure(args, Path(args.train_dir) if args.train_dir else Path(tmp))
     print(markdown(results))

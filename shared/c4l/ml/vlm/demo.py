@@ -29,6 +29,7 @@ from c4l.ml.vlm.demo_training import captioned_set, fit_demo_vlm, loss_descripti
 from c4l.ml.vlm.graded import (
     GRADED_CEILING,
     GRADED_FLOOR,
+    GRADED_RANK_WEIGHT,
     GRADED_WEIGHT,
     ScenarioPromptTokens,
     SeverityScale,
@@ -265,6 +266,7 @@ def train_demo_vlm(
     calibration_n: int = DEFAULT_CALIBRATION_N,
     graded_weight: float = GRADED_WEIGHT,
     graded_range: tuple[float, float] = (GRADED_FLOOR, GRADED_CEILING),
+    rank_weight: float = GRADED_RANK_WEIGHT,
     progress: ProgressFn | None = None,
 ) -> DemoVlmReport:
     """Train the demo open_clip model on DriveSynth captions with ClipLoss; write weights + card to out_path.
@@ -276,12 +278,16 @@ def train_demo_vlm(
     weights, so every scorer of this VLM applies it; calibration_n=0 keeps the trained scale.
     `graded_weight` > 0 adds the graded C_s loss (`c4l.ml.vlm.graded`) to ClipLoss, and the calibration
     then fits the same soft targets; 0 trains with ClipLoss alone and calibrates on the true domains.
-    `graded_range` is the (floor, ceiling) of the soft targets. Only the defaults are the current recipe.
+    `graded_range` is the (floor, ceiling) of the soft targets, `rank_weight` the weight of the graded
+    loss's pairwise severity ranking (0: the cross-entropy alone). Only the defaults are the current
+    recipe.
     """
     if n_images < batch_size:
         raise ValueError(f"n_images ({n_images}) must be at least batch_size ({batch_size})")
-    if epochs < 1 or eval_n < 0 or calibration_n < 0 or not graded_weight >= 0:
-        raise ValueError("epochs must be >= 1, eval_n >= 0, calibration_n >= 0 and graded_weight >= 0")
+    if epochs < 1 or eval_n < 0 or calibration_n < 0 or not graded_weight >= 0 or not rank_weight >= 0:
+        raise ValueError(
+            "epochs must be >= 1, eval_n >= 0, calibration_n >= 0, graded_weight >= 0 and rank_weight >= 0"
+        )
     SeverityScale({}, *graded_range)  # refuses a bad target range before anything is rendered
     out_dir = Path(out_path)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -309,7 +315,8 @@ def train_demo_vlm(
 
         loss = fit_demo_vlm(
             model, data, epochs=epochs, batch_size=batch_size, lr=lr, seed=seed, prompts=prompts,
-            graded_weight=graded_weight, on_epoch=lambda done: report_progress("train", done, epochs),
+            graded_weight=graded_weight, rank_weight=rank_weight,
+            on_epoch=lambda done: report_progress("train", done, epochs),
         )
         train_s = time.perf_counter() - started - data_s
         # CPU seconds next to wall seconds: on a shared machine the wall clock mostly measures the neighbours
@@ -347,7 +354,7 @@ def train_demo_vlm(
         training={
             "data": "DriveSynth mixed (default mix), captions",
             "n_images": n_images, "epochs": epochs, "seed": seed, "size": list(size), "threads": threads,
-            "batch_size": batch_size, "lr": lr, "loss": loss_description(graded_weight, graded_range),
+            "batch_size": batch_size, "lr": lr, "loss": loss_description(graded_weight, graded_range, rank_weight),
         },
         timing={
             "data_s": round(data_s, 2), "train_s": round(train_s, 2), "eval_s": round(eval_s, 2),
@@ -361,7 +368,7 @@ def train_demo_vlm(
     )
     card = {
         "format": CARD_FORMAT,
-        "recipe": recipe_number(graded_weight, graded_range),
+        "recipe": recipe_number(graded_weight, graded_range, rank_weight),
         "model_name": name,
         "model_cfg": DEMO_MODEL_CFG,
         "weights": WEIGHTS_FILE,

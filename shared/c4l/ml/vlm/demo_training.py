@@ -16,6 +16,8 @@ from c4l.ml.engine import build_scheduler
 from c4l.ml.vlm.graded import (
     GRADED_CEILING,
     GRADED_FLOOR,
+    GRADED_RANK_SOFTNESS,
+    GRADED_RANK_WEIGHT,
     GRADED_WEIGHT,
     ScenarioPromptTokens,
     SeverityScale,
@@ -61,11 +63,12 @@ def train_contrastive_epoch(
     generator: torch.Generator,
     prompts: ScenarioPromptTokens | None = None,
     graded_weight: float = GRADED_WEIGHT,
+    rank_weight: float = GRADED_RANK_WEIGHT,
 ) -> float:
     """One pass of contrastive (CLIP) training with one random caption per image; returns the mean loss.
 
     With `prompts` (and `data.targets`) each step adds `graded_weight` × the graded C_s loss
-    (`c4l.ml.vlm.graded.graded_loss`) on the same image features.
+    (`c4l.ml.vlm.graded.graded_loss`, with its ranking terms at `rank_weight`) on the same image features.
     """
     if prompts is not None and data.targets is None:
         raise ValueError("graded training needs the set's C_s targets (a severity scale)")
@@ -86,7 +89,7 @@ def train_contrastive_epoch(
         if prompts is not None:
             prompt_features = text_features_of(model, prompts.tokens, normalize=True)
             loss = loss + graded_weight * graded_loss(
-                image_features, prompt_features, logit_scale, prompts, data.targets[index]
+                image_features, prompt_features, logit_scale, prompts, data.targets[index], rank_weight=rank_weight
             )
         optimizer.zero_grad(set_to_none=True)
         loss.backward()
@@ -119,6 +122,7 @@ def fit_demo_vlm(
     seed: int,
     prompts: ScenarioPromptTokens | None = None,
     graded_weight: float = GRADED_WEIGHT,
+    rank_weight: float = GRADED_RANK_WEIGHT,
     on_epoch: Callable[[int], None] | None = None,
 ) -> float:
     """Train `model` for `epochs` on `data` (AdamW, warm-up + cosine, seeded batches); the last epoch's loss."""
@@ -132,29 +136,39 @@ def fit_demo_vlm(
     for epoch in range(epochs):
         loss = train_contrastive_epoch(
             model, data, optimizer, scheduler, loss_fn, batch_size=batch_size, generator=generator,
-            prompts=prompts, graded_weight=graded_weight,
+            prompts=prompts, graded_weight=graded_weight, rank_weight=rank_weight,
         )
         if on_epoch is not None:
             on_epoch(epoch + 1)
     return loss
 
 
-def recipe_number(graded_weight: float, graded_range: tuple[float, float]) -> int | str:
+# recipe 2's graded settings (weight, (floor, ceiling), ranking weight), so its cards keep their number
+RECIPE_2_GRADED = (2.0, (0.8, 0.97), 0.0)
+
+
+def recipe_number(graded_weight: float, graded_range: tuple[float, float],
+                  rank_weight: float = GRADED_RANK_WEIGHT) -> int | str:
     """The card's `recipe` for these graded settings: 1 without the graded loss, DEMO_RECIPE with the defaults.
 
-    Other graded settings are experiments (`bench/vlm_confidence.py --graded`), not a recipe any cache should
-    take for the current one: "custom".
+    2 is the graded cross-entropy of the recipe before DEMO_RECIPE 3 (`RECIPE_2_GRADED`: targets 0.8-0.97,
+    weight 2, no ranking term). Other graded settings are experiments (`bench/vlm_confidence.py --graded`),
+    not a recipe any cache should take for the current one: "custom".
     """
     if graded_weight == 0:
         return 1
-    if (graded_weight, tuple(graded_range)) == (GRADED_WEIGHT, (GRADED_FLOOR, GRADED_CEILING)):
+    settings = (graded_weight, tuple(graded_range), rank_weight)
+    if settings == (GRADED_WEIGHT, (GRADED_FLOOR, GRADED_CEILING), GRADED_RANK_WEIGHT):
         return DEMO_RECIPE
-    return "custom"
+    return 2 if settings == RECIPE_2_GRADED else "custom"
 
 
-def loss_description(graded_weight: float, graded_range: tuple[float, float]) -> str:
+def loss_description(graded_weight: float, graded_range: tuple[float, float],
+                     rank_weight: float = GRADED_RANK_WEIGHT) -> str:
     """What the card's `training.loss` says was minimised."""
     if graded_weight == 0:
         return "open_clip.loss.ClipLoss"
+    ranking = (f" and {rank_weight:g} x pairwise severity ranking (softness {GRADED_RANK_SOFTNESS:g})"
+               if rank_weight > 0 else "")
     return (f"open_clip.loss.ClipLoss + {graded_weight:g} x graded C_s cross-entropy (c4l.ml.vlm.graded: targets "
-            f"{graded_range[0]:g}-{graded_range[1]:g} by severity quantile)")
+            f"{graded_range[0]:g}-{graded_range[1]:g} by severity quantile{ranking})")

@@ -13,7 +13,10 @@ model's logit scale) and a soft target —
 - a frame of the scenario's own domain without a severity (rain, snow, night): 1;
 - any other frame: 0.
 
-Severity comes from the training frames' own DriveSynth record, never from an evaluation or benchmark set.
+Cross-entropy to soft targets sets the level of C_s but orders the frames of a domain only weakly (fog's C_s
+stayed flat past beta 0.03), so each graded scenario adds a pairwise ranking term over the batch's frames of
+its domain (`rank_term`). Severity comes from the training frames' own DriveSynth record, never from an
+evaluation or benchmark set.
 """
 
 from __future__ import annotations
@@ -27,10 +30,14 @@ import torch
 
 from c4l.ml.vlm.prompts import BUILTIN_SCENARIOS, ScenarioPrompts
 
-# Floor, ceiling and weight were chosen among five settings on validation frames (docs/vlm.md, "Graded C_s").
-GRADED_FLOOR = 0.8  # target C_s of a graded scenario's mildest training frame: over the 0.5 threshold
-GRADED_CEILING = 0.97  # ... and of its strongest
+# Floor, ceiling, weight and the ranking weight were chosen on validation frames (docs/vlm.md, "Graded C_s").
+GRADED_FLOOR = 0.85  # target C_s of a graded scenario's mildest training frame: over the 0.5 threshold
+GRADED_CEILING = 0.93  # ... and of its strongest
 GRADED_WEIGHT = 2.0  # the term's weight beside ClipLoss
+# The pairwise ranking term (recipe 3): cross-entropy to soft targets alone left fog's C_s flat past beta 0.03
+# (Spearman 0.34); ordering the frames of a batch by severity directly lifts it.
+GRADED_RANK_WEIGHT = 0.3
+GRADED_RANK_SOFTNESS = 0.25
 
 
 def _severity(domain: str, meta: Mapping[str, Any]) -> float | None:
@@ -121,11 +128,37 @@ class ScenarioPromptTokens:
         )
 
 
+def rank_term(
+    margin: torch.Tensor, targets: torch.Tensor, softness: float = GRADED_RANK_SOFTNESS, weight: float = 1.0
+) -> torch.Tensor | None:
+    """Pairwise ranking loss over a batch's graded frames of one scenario (0 < target < 1); None without a pair.
+
+    For every pair whose targets say a is stronger than b: s · softplus(−(m_a − m_b) / s) on the logits m of
+    their C_s, averaged over the pairs and times `weight`. A small softness s is satisfied by a small gap in the
+    right order, so the term orders the frames without spreading their C_s far apart (which would push the
+    mildest under the extraction threshold and the strongest to 1).
+    """
+    graded = (targets > 0) & (targets < 1)
+    if int(graded.sum()) < 2:
+        return None
+    m, y = margin[graded], targets[graded]
+    order = (y[:, None] > y[None, :]).float()
+    if order.sum() == 0:
+        return None
+    pair = softness * torch.nn.functional.softplus(-(m[:, None] - m[None, :]) / softness)
+    return weight * (pair * order).sum() / order.sum()
+
+
 def graded_loss(
     image_features: torch.Tensor, text_features: torch.Tensor, logit_scale: torch.Tensor,
-    prompts: ScenarioPromptTokens, targets: torch.Tensor,
+    prompts: ScenarioPromptTokens, targets: torch.Tensor, rank_weight: float = 0.0,
+    rank_softness: float = GRADED_RANK_SOFTNESS,
 ) -> torch.Tensor:
-    """Mean binary cross-entropy of every scenario's C_s against its soft target.
+    """Mean binary cross-entropy of every scenario's C_s against its soft target, with optional ranking terms.
+
+    With `rank_weight` > 0, each graded scenario with an ordered pair in the batch adds `rank_weight` ×
+    `rank_term` of its C_s logits as one more term of the mean (so the cross-entropies and the ranking terms
+    are averaged together).
 
     `image_features` (B, d) and `text_features` (P, d) are L2-normalised (the prompts' rows of `prompts`),
     `logit_scale` the model's exp(logit_scale), `targets` (B, S). C_s is the scorer's: softmax over
@@ -141,4 +174,9 @@ def graded_loss(
         log_not_p = torch.logsumexp(logits[:, 1:], dim=1) - log_all  # log (1 - C_s), without cancellation
         y = targets[:, j]
         losses.append(-(y * log_p + (1 - y) * log_not_p).mean())
+        if rank_weight > 0:
+            ranked = rank_term(log_p - log_not_p, y, rank_softness, rank_weight)
+            if ranked is not None:
+                losses.append(ranked)
     return torch.stack(losses).mean()
+

@@ -20,8 +20,9 @@ CARD_FILE = "card.json"
 CARD_FORMAT = "c4l-demo-vlm/1"
 # The training recipe's version, written into every card: `c4l demo` and `c4l bench paper` retrain a cached
 # demo VLM of an older recipe (its scores would not be this recipe's). 1: ClipLoss on degree captions and a
-# calibrated logit scale; 2: plus the graded C_s loss (c4l.ml.vlm.graded). A card without one is recipe 1.
-DEMO_RECIPE = 2
+# calibrated logit scale; 2: plus the graded C_s loss (c4l.ml.vlm.graded); 3: plus its pairwise severity
+# ranking term. A card without one is recipe 1.
+DEMO_RECIPE = 3
 TARGET_SCENARIOS = ("fog", "light_pollution")
 # What `c4l demo` and `c4l bench paper` train and docs/vlm.md measures (degree captions, the graded C_s loss,
 # the calibrated logit scale: fog P 1.00 / R 0.94, light pollution P 0.99 / R 0.91 on 600 fresh images, the

@@ -116,3 +116,38 @@ def test_the_card_recipe_is_current_only_for_the_default_graded_settings() -> No
     assert recipe_number(0.0, defaults) == 1  # ClipLoss alone: recipe 1
     assert recipe_number(GRADED_WEIGHT, (0.8, 0.99)) == "custom"  # an experiment, never a cache's recipe
     assert recipe_number(GRADED_WEIGHT + 1, defaults) == "custom"
+    assert recipe_number(2.0, (0.8, 0.97), rank_weight=0.0) == 2  # the cross-entropy alone: recipe 2
+    assert recipe_number(GRADED_WEIGHT, defaults, rank_weight=0.0) == "custom"
+    assert recipe_number(GRADED_WEIGHT, defaults, rank_weight=1.0) == "custom"
+
+
+def test_the_rank_term_penalises_frames_out_of_severity_order_and_ignores_ungraded_frames() -> None:
+    from c4l.ml.vlm.graded import rank_term
+
+    targets = torch.tensor([0.8, 0.9, 0.97, 1.0, 0.0])  # three graded frames, a rain-like 1 and a negative
+    ordered = torch.tensor([1.0, 2.0, 3.0, -5.0, 9.0])
+    reversed_ = torch.tensor([3.0, 2.0, 1.0, -5.0, 9.0])
+    in_order, out_of_order = rank_term(ordered, targets), rank_term(reversed_, targets)
+    assert in_order is not None and out_of_order is not None
+    assert float(in_order) < 0.01 < float(out_of_order)  # a gap of 1 in the right order is (almost) free
+    # frames outside (0, 1) take no part: moving them changes nothing
+    moved = rank_term(torch.tensor([1.0, 2.0, 3.0, 50.0, -50.0]), targets)
+    assert moved is not None and float(moved) == pytest.approx(float(in_order))
+    assert rank_term(ordered, torch.tensor([0.8, 1.0, 1.0, 0.0, 0.0])) is None  # one graded frame: no pair
+    assert rank_term(ordered[:2], torch.tensor([0.9, 0.9])) is None  # tied targets: no order to learn
+    doubled = rank_term(reversed_, targets, weight=2.0)
+    assert doubled is not None and float(doubled) == pytest.approx(2 * float(out_of_order))
+
+
+def test_the_rank_term_joins_the_mean_of_the_graded_loss_and_moves_it_only_with_a_weight() -> None:
+    tokenizer = open_clip.get_tokenizer("ViT-B-32")
+    prompts = ScenarioPromptTokens.build(tokenizer)
+    generator = torch.Generator().manual_seed(0)
+    image = torch.nn.functional.normalize(torch.randn(6, 16, generator=generator), dim=-1)
+    text = torch.nn.functional.normalize(torch.randn(len(prompts.tokens), 16, generator=generator), dim=-1)
+    targets = torch.zeros(6, len(BUILTIN_SCENARIOS))
+    targets[:4, list(BUILTIN_SCENARIOS).index("fog")] = torch.tensor([0.8, 0.85, 0.9, 0.97])
+    scale = torch.tensor(10.0)
+    plain = graded_loss(image, text, scale, prompts, targets)
+    assert torch.equal(graded_loss(image, text, scale, prompts, targets, rank_weight=0.0), plain)
+    assert not torch.equal(graded_loss(image, text, scale, prompts, targets, rank_weight=0.3), plain)
