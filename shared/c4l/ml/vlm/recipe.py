@@ -24,9 +24,9 @@ CARD_FORMAT = "c4l-demo-vlm/1"
 # ranking term. A card without one is recipe 1.
 DEMO_RECIPE = 3
 TARGET_SCENARIOS = ("fog", "light_pollution")
-# What `c4l demo` and `c4l bench paper` train and docs/vlm.md measures (degree captions, the graded C_s loss,
-# the calibrated logit scale: fog P 1.00 / R 0.94, light pollution P 0.99 / R 0.91 on 600 fresh images, the
-# mean of three trainings).
+# What `c4l demo` and `c4l bench paper` train and docs/vlm.md measures (degree captions, the graded C_s loss
+# with its ranking term, the calibrated logit scale: fog P 0.96 / R 0.93, light pollution P 0.97 / R 0.89 on
+# 600 fresh images, Spearman with severity 0.81 for both, the mean of three trainings).
 DEFAULT_N_IMAGES = 900
 DEFAULT_EPOCHS = 12
 DEFAULT_EVAL_N = 600
