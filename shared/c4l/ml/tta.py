@@ -3,14 +3,29 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
 
+import cv2
+import numpy as np
 import torch
 from torch import Tensor
 from torch.nn import functional as F
 
 Size = tuple[int, int]  # (height, width), as torchvision's image_size
+
+
+def _on_cpu_planes(image: Tensor) -> bool:
+    """Whether OpenCV can stand in for torch on `image`: a CPU float32 tensor that needs no gradient."""
+    return image.device.type == "cpu" and image.dtype == torch.float32 and not image.requires_grad
+
+
+def _per_plane(image: Tensor, op: Callable[[np.ndarray], np.ndarray]) -> Tensor:
+    """`op` on every (H, W) plane of a CPU float32 image (OpenCV filters one plane in a fraction of torch's time)."""
+    planes = image.reshape(-1, *image.shape[-2:]).contiguous().numpy()
+    out = np.stack([op(plane) for plane in planes])
+    return torch.from_numpy(out).reshape(*image.shape[:-2], *out.shape[-2:])
 
 
 @runtime_checkable
@@ -92,12 +107,18 @@ class GaussianBlur(_Photometric):
         """torchvision's gaussian_blur (same kernel, reflect padding) as two 1-d convolutions.
 
         Equal to it within float rounding (4e-7) at about half its cost: on a 320x192 frame on one CPU thread
-        1.4-3.6 ms instead of 5.6, beside σ's 8 forward passes of ~23 ms each (fcos_tiny).
+        1.4-3.6 ms instead of 5.6, beside σ's 8 forward passes of ~23 ms each (fcos_tiny). On a CPU float32
+        image OpenCV's separable filter does the same two passes in 0.2 ms (equal to torchvision's within 4e-7).
         """
         half = (self.kernel_size - 1) * 0.5
         x = torch.linspace(-half, half, steps=self.kernel_size, dtype=image.dtype, device=image.device)
         pdf = torch.exp(-0.5 * (x / self.sigma).pow(2))
         kernel = pdf / pdf.sum()
+        if _on_cpu_planes(image):
+            # the same kernel; OpenCV's reflect-101 border is torch's "reflect": 0.2 ms instead of 1.4-3.6
+            taps = kernel.numpy()
+            return _per_plane(image, lambda plane: cv2.sepFilter2D(
+                plane, -1, taps, taps, borderType=cv2.BORDER_REFLECT_101))
         pad = self.kernel_size // 2
         planes = F.pad(image.reshape(-1, 1, *image.shape[-2:]), [pad] * 4, mode="reflect")
         planes = F.conv2d(F.conv2d(planes, kernel.view(1, 1, 1, -1)), kernel.view(1, 1, -1, 1))
@@ -159,8 +180,14 @@ class Scale:
     def apply(self, image: Tensor) -> Tensor:
         h, w = int(image.shape[-2]), int(image.shape[-1])
         sh, sw = self.scaled_size((h, w))
-        scaled = F.interpolate(image[None], size=(sh, sw), mode="bilinear", align_corners=False, antialias=True)
-        scaled = scaled[0].clamp_(0.0, 1.0)  # bilinear+antialias can overshoot [0, 1] slightly
+        if sh >= h and sw >= w and _on_cpu_planes(image):
+            # enlarging: antialiasing does nothing, and OpenCV's bilinear (the same half-pixel centres) gives
+            # torch's values within 2e-5 at a tenth of its time
+            scaled = _per_plane(image, lambda plane: cv2.resize(plane, (sw, sh), interpolation=cv2.INTER_LINEAR))
+        else:
+            scaled = F.interpolate(image[None], size=(sh, sw), mode="bilinear", align_corners=False,
+                                   antialias=True)[0]
+        scaled = scaled.clamp_(0.0, 1.0)  # bilinear+antialias can overshoot [0, 1] slightly
         top, left = self._offset((h, w))
         canvas = image.mean(dim=(-2, -1), keepdim=True).expand(-1, h, w).clone()
         src_y, dst_y = max(0, -top), max(0, top)

@@ -291,6 +291,25 @@ def test_the_blurred_copy_is_torchvisions_gaussian_blur(kernel_size: int, sigma:
     torch.testing.assert_close(GaussianBlur(kernel_size, sigma).apply(batch)[1], expected.flip(-1), rtol=0, atol=1e-6)
 
 
+@pytest.mark.parametrize("factor", [1.25, 1.5])
+def test_an_enlarged_copy_is_torchs_bilinear_resize_cropped(factor: float) -> None:
+    # the CPU path resizes with OpenCV; it must stay torch's antialiased bilinear within float rounding
+    image = torch.rand(3, 40, 56, generator=torch.Generator().manual_seed(3))
+    copy = Scale(factor)
+    sh, sw = copy.scaled_size((40, 56))
+    top, left = (sh - 40) // 2, (sw - 56) // 2
+    full = torch.nn.functional.interpolate(image[None], size=(sh, sw), mode="bilinear", align_corners=False,
+                                           antialias=True)[0].clamp(0, 1)
+    torch.testing.assert_close(copy.apply(image), full[:, top : top + 40, left : left + 56], rtol=0, atol=5e-5)
+
+
+def test_copies_of_an_image_that_needs_gradients_stay_in_torch() -> None:
+    image = torch.rand(3, 40, 56, generator=torch.Generator().manual_seed(4)).requires_grad_()
+    for copy in (GaussianBlur(5, 1.0), Scale(1.25)):
+        out = copy.apply(image)
+        assert out.grad_fn is not None and out.shape == image.shape
+
+
 # --- through a model ----------------------------------------------------------------------------------------
 
 
