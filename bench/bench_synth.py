@@ -79,14 +79,7 @@ def main() -> None:
         return rate
 
     domains = (*DOMAINS, MIXED)
-    best = {d: (float("inf"), float("inf")) for d in domains}
-    slowest_per_repeat = []
-    for _ in range(args.repeats):  # round-robin: every domain sees the same spells of outside load
-        this_repeat = {}
-        for d in domains:
-            this_repeat[d] = _timed(lambda d=d: generate(d, n, 1, size))
-            best[d] = min(best[d], this_repeat[d])
-        slowest_per_repeat.append(min(n / cpu for cpu, _ in this_repeat.values()))
+    best, slowest_per_repeat = _domain_times(domains, n, size, args.repeats)
     rates = {d: row(f"generate {d}", *best[d], n, target=True) for d in domains}
 
     rng = np.random.default_rng(0)
@@ -116,7 +109,31 @@ def main() -> None:
         + f"\nmixed with PNG + JSON writing: {written:.0f} img/s per core ({written / mixed:.2f} x in-memory), "
         f"{mb / n * 1024:.0f} KiB per image on disk"
     )
-    per_domain = ", ".join(f"{d} {rates[d]:.0f}" for d in domains)
+    _record(result, args.out, size, n, slowest_per_repeat, rates, written)
+
+
+def _domain_times(
+    domains: tuple[str, ...], n: int, size: tuple[int, int], repeats: int
+) -> tuple[dict[str, tuple[float, float]], list[float]]:
+    """Per domain its fastest (CPU s, wall s) of `n` images, and per repeat the slowest domain's images/CPU s.
+
+    Round-robin over the repeats: every domain sees the same spells of outside load.
+    """
+    best = {d: (float("inf"), float("inf")) for d in domains}
+    slowest_per_repeat = []
+    for _ in range(repeats):
+        this_repeat = {}
+        for d in domains:
+            this_repeat[d] = _timed(lambda d=d: generate(d, n, 1, size))
+            best[d] = min(best[d], this_repeat[d])
+        slowest_per_repeat.append(min(n / cpu for cpu, _ in this_repeat.values()))
+    return best, slowest_per_repeat
+
+
+def _record(result: BenchResult, out: Path | None, size: tuple[int, int], n: int,
+            slowest_per_repeat: list[float], rates: dict[str, float], written: float) -> None:
+    """The target (the slowest domain of each repeat against 200/s) and the per-domain rates, into --out."""
+    per_domain = ", ".join(f"{d} {rate:.0f}" for d, rate in rates.items())
     result.add(
         f"DriveSynth {size[0]}x{size[1]} in memory, slowest domain of each repeat, images per CPU second "
         f"({n} images per domain, 1 thread)",
@@ -125,8 +142,8 @@ def main() -> None:
         unit="img/s",
         note=f"best per domain: {per_domain}; mixed with PNG + JSON writing {written:.0f}",
     )
-    result.write(args.out, {"best_img_per_cpu_s": {d: round(rates[d], 1) for d in domains},
-                            "write_dataset_mixed_img_per_cpu_s": round(written, 1)})
+    result.write(out, {"best_img_per_cpu_s": {d: round(rate, 1) for d, rate in rates.items()},
+                       "write_dataset_mixed_img_per_cpu_s": round(written, 1)})
 
 
 if __name__ == "__main__":

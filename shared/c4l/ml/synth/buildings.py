@@ -6,7 +6,7 @@ import cv2
 import numpy as np
 
 from . import materials as mat
-from .scene import Building, Scene
+from .scene import Building, Camera, Scene
 from .sprites import ONE, SHIFT
 
 # metres stored for sky pixels (exp(-beta * 1000) is 0 in any real fog); facades are capped just below it
@@ -97,6 +97,22 @@ def draw_buildings(scene: Scene, albedo: np.ndarray, material: np.ndarray, zbuf:
             if e > a:
                 cv2.fillPoly(codes, quads[a:e], base + 3 + on, cv2.LINE_8, SHIFT)
 
+    region = (slice(r0, r1), slice(c0, c1))
+    _surfaces_from_codes(codes, bs, cam, c0, albedo[region], material[region], zbuf[region])
+
+
+def _surfaces_from_codes(
+    codes: np.ndarray, bs: list[Building], cam: Camera, c0: int,
+    albedo: np.ndarray, material: np.ndarray, zbuf: np.ndarray,
+) -> None:
+    """Colour, material and depth of the painted surface codes (five per building), written where a code is set.
+
+    `albedo`, `material` and `zbuf` are the buffers' views of the buildings' bounding box, whose first column
+    is image column `c0`.
+    """
+    x = np.array([b.x for b in bs])
+    z0, z1 = np.array([b.z0 for b in bs]), np.array([b.z1 for b in bs])
+
     def lut(per_code: np.ndarray, dtype: type = np.float32) -> np.ndarray:
         table = np.zeros(256, dtype)
         table[1 : per_code.size + 1] = per_code.ravel()
@@ -111,17 +127,17 @@ def draw_buildings(scene: Scene, albedo: np.ndarray, material: np.ndarray, zbuf:
     rgb_table[1 : 5 * len(bs) + 1, 0] = table.reshape(-1, 3)
     colours = cv2.LUT(cv2.cvtColor(codes, cv2.COLOR_GRAY2RGB), rgb_table)
     painted = cv2.compare(codes, 0, cv2.CMP_GT)
-    cv2.copyTo(colours, painted, albedo[r0:r1, c0:c1])
+    cv2.copyTo(colours, painted, albedo)
     materials = np.array([mat.FACADE] * 3 + [mat.WINDOW, mat.LIT_WINDOW], np.uint8)
-    cv2.copyTo(lut(np.tile(materials, len(bs)), np.uint8), painted, material[r0:r1, c0:c1])
+    cv2.copyTo(lut(np.tile(materials, len(bs)), np.uint8), painted, material)
     # depth: on the plane x = X, z = f |X| / |u - cx|; clipping to [z0, z1] also gives the end face (the
     # columns beyond the facade's near edge) its constant depth z0
     f32 = np.float32
-    cols = np.abs(np.arange(c0, c1, dtype=f32) + f32(0.5 - cam.cx))[None, :]
+    cols = np.abs(np.arange(c0, c0 + codes.shape[1], dtype=f32) + f32(0.5 - cam.cx))[None, :]
     plane = lut(np.repeat(np.abs(x), 5))
     z = np.clip(
         f32(cam.focal) * plane / np.maximum(cols, f32(1e-3)),
         lut(np.repeat(z0, 5)),
         lut(np.repeat(np.maximum(z1, z0), 5)),
     )
-    cv2.copyTo(np.minimum(z, f32(SKY_DEPTH * 0.99)), painted, zbuf[r0:r1, c0:c1])
+    cv2.copyTo(np.minimum(z, f32(SKY_DEPTH * 0.99)), painted, zbuf)

@@ -282,12 +282,7 @@ def train_demo_vlm(
     loss's pairwise severity ranking (0: the cross-entropy alone). Only the defaults are the current
     recipe.
     """
-    if n_images < batch_size:
-        raise ValueError(f"n_images ({n_images}) must be at least batch_size ({batch_size})")
-    if epochs < 1 or eval_n < 0 or calibration_n < 0 or not graded_weight >= 0 or not rank_weight >= 0:
-        raise ValueError(
-            "epochs must be >= 1, eval_n >= 0, calibration_n >= 0, graded_weight >= 0 and rank_weight >= 0"
-        )
+    _check_training_args(n_images, batch_size, epochs, eval_n, calibration_n, graded_weight, rank_weight)
     SeverityScale({}, *graded_range)  # refuses a bad target range before anything is rendered
     out_dir = Path(out_path)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -337,13 +332,7 @@ def train_demo_vlm(
             report_progress("calibrate", calibration_n, calibration_n)
 
         eval_started = time.perf_counter()
-        scores: dict[str, ExtractionScore] = {}
-        if eval_n > 0:
-            report_progress("eval", 0, eval_n)
-            eval_samples = _render(eval_n, eval_seed, _default_size())
-            images, domains = [s.image for s in eval_samples], [s.domain for s in eval_samples]
-            scores = evaluate_extraction(scorer, images, domains)
-            report_progress("eval", eval_n, eval_n)
+        scores = _evaluate(scorer, eval_n, eval_seed, report_progress)
         eval_s = time.perf_counter() - eval_started
 
     report = DemoVlmReport(
@@ -366,10 +355,41 @@ def train_demo_vlm(
         scores=scores,
         calibration=calibration,
     )
+    _write_card(out_dir, report, recipe_number(graded_weight, graded_range, rank_weight))
+    return report
+
+
+def _check_training_args(n_images: int, batch_size: int, epochs: int, eval_n: int, calibration_n: int,
+                         graded_weight: float, rank_weight: float) -> None:
+    """Refuse a training request that cannot run or would measure nothing, before anything is rendered."""
+    if n_images < batch_size:
+        raise ValueError(f"n_images ({n_images}) must be at least batch_size ({batch_size})")
+    if epochs < 1 or eval_n < 0 or calibration_n < 0 or not graded_weight >= 0 or not rank_weight >= 0:
+        raise ValueError(
+            "epochs must be >= 1, eval_n >= 0, calibration_n >= 0, graded_weight >= 0 and rank_weight >= 0"
+        )
+
+
+def _evaluate(
+    scorer: VlmScorer, eval_n: int, eval_seed: int, report_progress: ProgressFn
+) -> dict[str, ExtractionScore]:
+    """Extraction scores on `eval_n` fresh mixed frames of `eval_seed` at DriveSynth's default size (none for 0)."""
+    if eval_n <= 0:
+        return {}
+    report_progress("eval", 0, eval_n)
+    eval_samples = _render(eval_n, eval_seed, _default_size())
+    images, domains = [s.image for s in eval_samples], [s.domain for s in eval_samples]
+    scores = evaluate_extraction(scorer, images, domains)
+    report_progress("eval", eval_n, eval_n)
+    return scores
+
+
+def _write_card(out_dir: Path, report: DemoVlmReport, recipe: int | str) -> None:
+    """The card: architecture, weights' sha256, recipe and report; written last, it marks a usable cache entry."""
     card = {
         "format": CARD_FORMAT,
-        "recipe": recipe_number(graded_weight, graded_range, rank_weight),
-        "model_name": name,
+        "recipe": recipe,
+        "model_name": report.model_name,
         "model_cfg": DEMO_MODEL_CFG,
         "weights": WEIGHTS_FILE,
         "sha256": report.sha256,
@@ -378,9 +398,7 @@ def train_demo_vlm(
         "open_clip_version": open_clip.__version__,
         "report": report.to_dict(),
     }
-    # the card goes last: its presence marks a complete, usable cache entry
     _atomic_write(out_dir / CARD_FILE, lambda tmp: tmp.write_text(json.dumps(card, indent=2)))
-    return report
 
 
 def _calibrate_into_weights(
