@@ -140,10 +140,15 @@ class LightPollutionParams:
     shot_noise: float
 
     @staticmethod
-    def sample(rng: Rng) -> LightPollutionParams:
-        """Draw a glaring night (three frames in four) or a frame facing a low sun."""
+    def sample(rng: Rng, night_source_in_view: bool = True) -> LightPollutionParams:
+        """Draw a glaring night (three frames in four) or a frame facing a low sun.
+
+        A night glares only through a street lamp or headlight in view: without one (`night_source_in_view`
+        False) the frame faces a low sun instead. The same uniforms are drawn either way, so every frame with a
+        source in view keeps its parameters.
+        """
         sodium = rng.random() < 0.5
-        sun_glare = bool(rng.random() < 0.25)
+        sun_glare = bool(rng.random() < 0.25) or not night_source_in_view
         return LightPollutionParams(
             sun_glare=sun_glare,
             ambient=_u(rng, 0.25, 0.5) if sun_glare else _u(rng, 0.015, 0.05),
@@ -279,8 +284,22 @@ PARAMS: dict[str, type] = {
 }
 
 
-def sample_params(domain: str, rng: np.random.Generator) -> Params:
-    """Draw the physical parameters of `domain` for one image (from a block of `rng`'s uniforms)."""
+# the sources bright enough to glare at night; tail lights (300-1,500) hardly lift the frame (docs/drivesynth.md)
+NIGHT_GLARE_SOURCES = frozenset({"street_lamp", "headlight"})
+
+
+def night_glare_source_in_view(raster: Raster) -> bool:
+    """Whether a street lamp or a headlight is visible in the frame: what a glaring night needs."""
+    return any(light.visible and light.kind in NIGHT_GLARE_SOURCES for light in raster.lights)
+
+
+def sample_params(domain: str, rng: np.random.Generator, raster: Raster | None = None) -> Params:
+    """Draw the physical parameters of `domain` for one image (from a block of `rng`'s uniforms).
+
+    With the frame's `raster`, light pollution draws a low sun where no night source could glare.
+    """
+    if domain == "light_pollution" and raster is not None:
+        return LightPollutionParams.sample(Draws(rng), night_glare_source_in_view(raster))
     return PARAMS[domain].sample(Draws(rng))
 
 

@@ -29,7 +29,7 @@ def render(
     keep_freed_heap()
     raster = rasterize(scene)
     if params is None:
-        params = domains.sample_params(domain, rng)
+        params = domains.sample_params(domain, rng, raster)
     elif not isinstance(params, domains.PARAMS[domain]):
         raise SynthInputError(f"params for {domain!r} must be {domains.PARAMS[domain].__name__}")
     image, extra = domains.shade(domain, raster, scene, params, rng)

@@ -59,3 +59,24 @@ def test_every_light_pollution_frame_draws_its_veil_in_the_documented_range() ->
     rng = np.random.default_rng(0)
     veils = [LightPollutionParams.sample(rng).veil for _ in range(200)]
     assert VEILING_GLARE_RANGE[0] <= VEIL[0] <= min(veils) <= max(veils) <= VEIL[1] <= VEILING_GLARE_RANGE[1]
+
+
+def test_a_night_without_a_lamp_or_headlight_in_view_faces_a_low_sun_instead() -> None:
+    # image 45 of (light_pollution, seed 777) shows only tail lights: as a night it brightened the frame by 0.1%
+    from c4l.ml.synth.domains import NIGHT_GLARE_SOURCES
+    from c4l.ml.synth.generate import sample_at
+
+    sample = sample_at("light_pollution", 777, 45, (320, 192), "light_pollution")
+    assert sample.meta["sun_glare"] is True
+    assert sample.meta["glare_lift"] > 0.02
+    for index in range(40):  # every frame glares through a source it shows
+        meta = sample_at("light_pollution", 777, index, (320, 192), "light_pollution").meta
+        assert meta["sun_glare"] or {light["kind"] for light in meta["lights"]} & NIGHT_GLARE_SOURCES
+
+
+def test_the_low_sun_fallback_draws_the_same_uniforms() -> None:
+    night = LightPollutionParams.sample(np.random.default_rng(5))
+    forced = LightPollutionParams.sample(np.random.default_rng(5), night_source_in_view=False)
+    assert not night.sun_glare and forced.sun_glare
+    # the draws that do not depend on the branch are the same numbers
+    assert (forced.lamp, forced.veil, forced.rays, forced.beta) == (night.lamp, night.veil, night.rays, night.beta)
