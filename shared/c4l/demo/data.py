@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass
 from pathlib import Path
 
 from c4l.demo.profiles import DemoProfile
-from c4l.ml.synth import write_dataset
+from c4l.ml.synth import RENDER_VERSION, write_dataset
 
 
 @dataclass(frozen=True)
@@ -29,7 +30,7 @@ def prepare_data(root: Path, profile: DemoProfile) -> DemoData:
 
     def ensure(name: str, domain: str, n: int, set_seed: int, mix: dict[str, float] | None = None) -> Path:
         out = root / name
-        if not (out / "annotations.json").exists():
+        if _render_version(out) != RENDER_VERSION:  # missing, or frames an older DriveSynth drew
             write_dataset(out, domain, n, set_seed, size=profile.size, mix=mix, overwrite=True)
         return out
 
@@ -46,3 +47,12 @@ def prepare_data(root: Path, profile: DemoProfile) -> DemoData:
             for i, scenario in enumerate(profile.rounds)
         }
     return DemoData(routine, pool, external, round_pools)
+
+
+def _render_version(folder: Path) -> int | None:
+    """The DriveSynth render version a written set was drawn with (1 before sets recorded it); None: no set."""
+    try:
+        info = json.loads((folder / "meta.json").read_text())["info"]
+    except (OSError, ValueError, KeyError):
+        return None
+    return int(info.get("render_version", 1))

@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 
 from c4l.ml.data import DetectionRecord
-from c4l.ml.synth import CATEGORIES, generate
+from c4l.ml.synth import CATEGORIES, RENDER_VERSION, generate
 from c4l.ml.synth.captions import SEVERITY_MEASURE, severity
 from c4l.paper.profiles import (
     EXTERNAL_SEED_OFFSET,
@@ -161,7 +161,8 @@ def data_key(profile: BenchProfile, seed: int) -> str:
     """Cache key of a seed's data: only the fields that change the pixels."""
     fields = ("size", "n_routine_train", "n_routine_val", "n_routine_test", "n_pool", "n_external",
               "rounds", "pool_mix")
-    return digest("data", seed, {k: getattr(profile, k) for k in fields})
+    # DriveSynth's render version too: a cache of frames the generator no longer draws is rendered again
+    return digest("data", seed, {k: getattr(profile, k) for k in fields}, RENDER_VERSION)
 
 
 def seed_data(profile: BenchProfile, seed: int, cache_dir: Path) -> SeedData:

@@ -32,6 +32,11 @@ MIN_SIZE: tuple[int, int] = (96, 64)
 MAX_SIZE: tuple[int, int] = (4096, 4096)
 DEFAULT_SIZE: tuple[int, int] = (320, 192)
 
+# What (domain, seed, index, size) renders: bumped whenever the same request draws other pixels or labels, so a
+# dataset cached on disk (the demo's sets, the benchmark's data) is rendered again rather than reused.
+# 2: a light-pollution frame without a street lamp or headlight in view faces a low sun.
+RENDER_VERSION = 2
+
 
 class SynthInputError(ValueError):
     """A generation request that cannot be served; the message says what to fix."""

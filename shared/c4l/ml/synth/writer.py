@@ -16,7 +16,7 @@ import numpy as np
 from .captions import severity
 from .generate import iter_samples
 from .sample import SynthSample
-from .spec import CATEGORIES, DEFAULT_SIZE, SynthInputError, check_request
+from .spec import CATEGORIES, DEFAULT_SIZE, RENDER_VERSION, SynthInputError, check_request
 
 FORMAT_VERSION = 1
 # Sensor noise barely compresses: zlib level 1, Huffman-only coding after the AVG filter writes a frame in
@@ -140,6 +140,7 @@ def write_dataset(
         info = {
             "description": "DriveSynth synthetic street scenes",
             "version": FORMAT_VERSION,
+            "render_version": RENDER_VERSION,
             "domain": domain,
             "seed": seed,
             "n": n,
