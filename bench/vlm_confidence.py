@@ -2,7 +2,7 @@
 
     .venv/bin/python bench/vlm_confidence.py [--vlm demo] [--train-seeds 0,1,2] [--data-dir var]
         [--train-dir DIR] [--seed 30000] [--n-mixed 600] [--n-fog 200] [--n-glare 120] [--threads 1]
-        [--graded FLOOR,CEILING,WEIGHT[,RANK]] [--out docs/results/vlm-confidence.json]
+        [--graded FLOOR,CEILING,WEIGHT[,RANK]] [--preprocess center_crop] [--out docs/results/vlm-confidence.json]
 
 With the default `--vlm demo` one demo VLM per training seed is trained into --train-dir/seed-N (default a
 fresh temp dir, so the numbers are those of the current recipe: captions that name the degree, the graded
@@ -42,6 +42,7 @@ from c4l.ml.synth import DEFAULT_SIZE, generate
 from c4l.ml.synth.captions import severity
 from c4l.ml.vlm.confidence import expected_calibration_error, extract
 from c4l.ml.vlm.demo import CARD_FILE, load_demo_vlm, read_card, train_demo_vlm
+from c4l.ml.vlm.preprocess import PREPROCESS_MODES
 from c4l.ml.vlm.prompts import BUILTIN_SCENARIOS
 from c4l.ml.vlm.recipe import TARGET_SCENARIOS
 from c4l.ml.vlm.resolve import load_vlm
@@ -52,15 +53,15 @@ METRICS = ("precision", "recall", "ece", "spearman", "share_above_0.95")
 
 
 def _scorer(vlm: str, data_dir: Path, train_dir: Path, threads: int,
-            seed: int, graded: dict[str, Any]) -> tuple[Any, dict[str, Any] | None]:
+            seed: int, graded: dict[str, Any], preprocess: str) -> tuple[Any, dict[str, Any] | None]:
     """The VLM to measure and, for the demo VLM, its card's training and calibration record."""
     if vlm != "demo":
-        return load_vlm(vlm, data_dir=data_dir, threads=threads), None
+        return load_vlm(vlm, data_dir=data_dir, threads=threads, preprocess=preprocess), None
     if not (train_dir / CARD_FILE).is_file():
         train_demo_vlm(train_dir, threads=threads, seed=seed, **graded,
                        progress=lambda stage, done, total: print(f"  {stage} {done}/{total}", file=sys.stderr))
     report = read_card(train_dir)["report"]
-    return load_demo_vlm(train_dir, threads=threads), {
+    return load_demo_vlm(train_dir, threads=threads, preprocess=preprocess), {
         k: report.get(k) for k in ("training", "calibration", "timing")
     }
 
@@ -151,7 +152,8 @@ def measure(args: argparse.Namespace, train_dir: Path) -> dict[str, Any]:
     runs = []
     for seed in seeds:
         target = train_dir / f"seed-{seed}" if seed is not None else train_dir
-        scorer, card = _scorer(args.vlm, Path(args.data_dir), target, args.threads, seed or 0, _graded_recipe(args))
+        scorer, card = _scorer(args.vlm, Path(args.data_dir), target, args.threads, seed or 0, _graded_recipe(args),
+                               args.preprocess)
         scenarios = _scenario_rows(scorer, mixed, own)
         for row in scenarios.values():
             row["meets"] = _meets(row)
@@ -160,7 +162,7 @@ def measure(args: argparse.Namespace, train_dir: Path) -> dict[str, Any]:
     return {
         "benchmark": "bench/vlm_confidence.py",
         "vlm": args.vlm, "train_seeds": seeds if args.vlm == "demo" else None,
-        "graded": args.graded or "recipe default",
+        "graded": args.graded or "recipe default", "preprocess": args.preprocess,
         "frames": {"seed": args.seed, "size": list(DEFAULT_SIZE), "mixed": args.n_mixed,
                    "fog": args.n_fog, "light_pollution": args.n_glare},
         "targets": TARGETS, "summary": _summary(runs), "runs": runs,
@@ -201,6 +203,8 @@ def main() -> None:
     parser.add_argument("--graded", default="", metavar="FLOOR,CEILING,WEIGHT[,RANK]",
                         help="train the demo VLMs with these graded C_s targets, loss weight and ranking weight "
                         "instead of the recipe's (c4l.ml.vlm.graded; how they were chosen: docs/vlm.md)")
+    parser.add_argument("--preprocess", default="center_crop", choices=PREPROCESS_MODES,
+                        help="how frames reach the encoder (docs/vlm.md, Preprocessing); training is unchanged")
     parser.add_argument("--out", default=None)
     args = parser.parse_args()
     try:
