@@ -4,7 +4,8 @@ Domains are made by physics on the scene (fog by I = J t + A (1 - t) on the dept
 headlights, bloom and flare on a low-exposure sensor), never by the augmentation code. See docs/drivesynth.md.
 """
 
-from .domains import (
+from .generate import generate, iter_samples, mixed_domains
+from .params import (
     ClearParams,
     FogParams,
     LightPollutionParams,
@@ -13,7 +14,6 @@ from .domains import (
     SnowParams,
     sample_params,
 )
-from .generate import generate, iter_samples, mixed_domains
 from .raster import MIN_VISIBLE, SKY_DEPTH, rasterize
 from .render import render
 from .sample import SynthSample

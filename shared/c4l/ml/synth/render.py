@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from . import captions, domains, visibility
+from . import params as domain_params
 from .alloc import keep_freed_heap
 from .raster import rasterize
 from .sample import SynthSample
@@ -16,7 +17,7 @@ def render(
     scene: Scene,
     domain: str,
     rng: np.random.Generator,
-    params: domains.Params | None = None,
+    params: domain_params.Params | None = None,
     file_name: str | None = None,
 ) -> SynthSample:
     """Render `scene` in `domain`; the same scene renders in every domain (clean/foggy pairs share labels).
@@ -29,13 +30,13 @@ def render(
     keep_freed_heap()
     raster = rasterize(scene)
     if params is None:
-        params = domains.sample_params(domain, rng, raster)
-    elif not isinstance(params, domains.PARAMS[domain]):
-        raise SynthInputError(f"params for {domain!r} must be {domains.PARAMS[domain].__name__}")
+        params = domain_params.sample_params(domain, rng, raster)
+    elif not isinstance(params, domain_params.PARAMS[domain]):
+        raise SynthInputError(f"params for {domain!r} must be {domain_params.PARAMS[domain].__name__}")
     image, extra = domains.shade(domain, raster, scene, params, rng)
     kept = [scene.objects[int(i)] for i in raster.kept]
     texts = captions.caption_set(captions.template_key(domain, params), kept, rng)
-    meta = {"domain": domain, **domains.params_meta(params), **extra}
+    meta = {"domain": domain, **domain_params.params_meta(params), **extra}
     seen = visibility.object_visibility(image, raster.instances, raster.boxes)
     meta["objects"] = [
         {

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from c4l.ml.synth import domains, glare
+from c4l.ml.synth import params as synth_params
 from c4l.ml.synth.captions import (
     FOG_DEGREES,
     FOG_EDGES,
@@ -24,12 +25,12 @@ from c4l.ml.synth.captions import (
 pytestmark = pytest.mark.unit
 
 
-def _fog(beta: float) -> domains.FogParams:
-    return dataclasses.replace(domains.sample_params("fog", np.random.default_rng(0)), beta=beta)
+def _fog(beta: float) -> synth_params.FogParams:
+    return dataclasses.replace(synth_params.sample_params("fog", np.random.default_rng(0)), beta=beta)
 
 
-def _glare(**changes: object) -> domains.LightPollutionParams:
-    base = domains.sample_params("light_pollution", np.random.default_rng(0))
+def _glare(**changes: object) -> synth_params.LightPollutionParams:
+    base = synth_params.sample_params("light_pollution", np.random.default_rng(0))
     return dataclasses.replace(base, **changes)
 
 
@@ -58,7 +59,7 @@ def test_thicker_fog_never_gets_a_weaker_degree() -> None:
     assert FOG_EDGES[0] < FOG_EDGES[1]
 
 
-def _shaded_lift(params: domains.LightPollutionParams) -> float:
+def _shaded_lift(params: synth_params.LightPollutionParams) -> float:
     from c4l.ml.synth import rasterize, sample_scene
 
     scene = sample_scene(np.random.default_rng(3), size=(320, 192))
@@ -101,8 +102,8 @@ def test_a_rendered_glare_frame_carries_its_lift_as_its_severity() -> None:
 
 def test_severity_reads_meta_json_and_params_alike() -> None:
     assert severity("light_pollution", {"glare_lift": 0.12, "veil": 0.03}) == pytest.approx(0.12)
-    assert severity("light_pollution", domains.params_meta(_glare())) is None  # written before the lift existed
-    assert severity("fog", domains.params_meta(_fog(0.05))) == pytest.approx(0.05)
+    assert severity("light_pollution", synth_params.params_meta(_glare())) is None  # written before the lift existed
+    assert severity("fog", synth_params.params_meta(_fog(0.05))) == pytest.approx(0.05)
     assert severity("fog", _fog(0.05)) == pytest.approx(0.05)
     assert severity("rain", {}) is None
 

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from c4l.ml.synth import glare
-from c4l.ml.synth.domains import VEIL, LightPollutionParams
+from c4l.ml.synth.params import VEIL, LightPollutionParams
 
 pytestmark = pytest.mark.unit
 
@@ -63,8 +63,8 @@ def test_every_light_pollution_frame_draws_its_veil_in_the_documented_range() ->
 
 def test_a_night_without_a_lamp_or_headlight_in_view_faces_a_low_sun_instead() -> None:
     # image 45 of (light_pollution, seed 777) shows only tail lights: as a night it brightened the frame by 0.1%
-    from c4l.ml.synth.domains import NIGHT_GLARE_SOURCES
     from c4l.ml.synth.generate import sample_at
+    from c4l.ml.synth.params import NIGHT_GLARE_SOURCES
 
     sample = sample_at("light_pollution", 777, 45, (320, 192), "light_pollution")
     assert sample.meta["sun_glare"] is True
