@@ -1,6 +1,6 @@
 """Does the VLM's confidence track how strongly an image shows its corner case? Measured on fresh DriveSynth.
 
-    .venv/bin/python bench/vlm_confidence.py [--vlm demo] [--train-seeds 0,1,2] [--data-dir var]
+    .venv/bin/python bench/vlm_confidence.py [--vlm demo] [--train-seeds 0,1,2,3,4] [--data-dir var]
         [--train-dir DIR] [--seed 30000] [--n-mixed 600] [--n-fog 200] [--n-glare 120] [--threads 1]
         [--graded FLOOR,CEILING,WEIGHT[,RANK]] [--preprocess center_crop] [--out docs/results/vlm-confidence.json]
 
@@ -8,7 +8,8 @@ With the default `--vlm demo` one demo VLM per training seed is trained into --t
 fresh temp dir, so the numbers are those of the current recipe: captions that name the degree, the graded
 C_s loss, logit scale calibrated on held-out frames; `--graded` trains other graded settings) unless that
 dir already holds one; the table gives the mean and the range over the seeds, because one training run's
-Spearman moves by +-0.3 from seed to seed. Any other `--vlm SPEC` (a
+Spearman moves by +-0.3 and its share above 0.95 by +-0.2 from seed to seed (five seeds: three gave a share
+0.05 lower than five did, docs/vlm.md). Any other `--vlm SPEC` (a
 `C4L_VLM` form, e.g. a real CLIP checkpoint) is loaded as is, once. Then, on frames of a seed no training,
 calibration or benchmark set uses:
 
@@ -192,7 +193,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--vlm", default="demo", help="a C4L_VLM spec; 'demo' trains the current recipe")
     parser.add_argument("--data-dir", default="var")
-    parser.add_argument("--train-seeds", default="0,1,2", help="demo VLM training seeds, comma-separated")
+    parser.add_argument("--train-seeds", default="0,1,2,3,4", help="demo VLM training seeds, comma-separated")
     parser.add_argument("--train-dir", default=None,
                         help="where the demo VLMs are trained, one seed-N dir each (default: a temp dir)")
     parser.add_argument("--seed", type=int, default=30000)
