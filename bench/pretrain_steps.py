@@ -26,19 +26,6 @@ sys.path.insert(0, str(Path(__file__).parent))
 from result_file import BenchResult  # noqa: E402
 
 
-def _coco_truth(records: list[Any], size: tuple[int, int], categories: list[dict[str, Any]]) -> dict[str, Any]:
-    width, height = size
-    annotations = [
-        {"id": n, "image_id": r.image_id, "category_id": int(label), "bbox": [x0, y0, x1 - x0, y1 - y0],
-         "area": (x1 - x0) * (y1 - y0), "iscrowd": 0}
-        for n, (r, (x0, y0, x1, y1), label) in enumerate(
-            ((r, box, label) for r in records for box, label in zip(r.boxes.tolist(), r.labels, strict=True)),
-            start=1)
-    ]
-    return {"images": [{"id": r.image_id, "width": width, "height": height} for r in records],
-            "annotations": annotations, "categories": categories}
-
-
 def run_variant(epochs: int, unit: str) -> dict[str, Any]:
     """One pre-training of the quick profile in this process; its val curve, test AP and CPU seconds."""
     import torch
@@ -51,6 +38,7 @@ def run_variant(epochs: int, unit: str) -> dict[str, Any]:
     from c4l.ml.engine import TrainConfig, fit, predict, seed_everything
     from c4l.ml.metrics import coco_metrics
     from c4l.ml.synth import CATEGORIES, generate
+    from c4l.paper.data import ground_truth
 
     torch.set_num_threads(1)
     profile = PROFILES["quick"]
@@ -59,7 +47,7 @@ def run_variant(epochs: int, unit: str) -> dict[str, Any]:
     records = [DetectionRecord(i + 1, s.image, s.boxes, s.labels) for i, s in enumerate(samples)]
     n_train, n_val = len(records) * 8 // 10, len(records) // 10
     train, val, test = records[:n_train], records[n_train:n_train + n_val], records[n_train + n_val:]
-    val_truth, test_truth = (_coco_truth(part, profile.size, list(CATEGORIES)) for part in (val, test))
+    val_truth, test_truth = ground_truth(val), ground_truth(test)
     policy = AugmentationPolicy()
     seed_everything(profile.seed)
     model = build_detector(profile.detector, len(CATEGORIES) + 1, min_size=height, max_size=width)
