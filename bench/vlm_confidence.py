@@ -2,11 +2,13 @@
 
     .venv/bin/python bench/vlm_confidence.py [--vlm demo] [--train-seeds 0,1,2,3,4] [--data-dir var]
         [--train-dir DIR] [--seed 30000] [--n-mixed 600] [--n-fog 200] [--n-glare 120] [--threads 1]
-        [--graded FLOOR,CEILING,WEIGHT[,RANK]] [--preprocess center_crop] [--out docs/results/vlm-confidence.json]
+        [--graded FLOOR,CEILING,WEIGHT[,RANK]] [--calibrate-on positives] [--preprocess center_crop]
+        [--out docs/results/vlm-confidence.json]
 
 With the default `--vlm demo` one demo VLM per training seed is trained into --train-dir/seed-N (default a
 fresh temp dir, so the numbers are those of the current recipe: captions that name the degree, the graded
-C_s loss, logit scale calibrated on held-out frames; `--graded` trains other graded settings) unless that
+C_s loss, logit scale calibrated on held-out frames; `--graded` trains other graded settings,
+`--calibrate-on all` calibrates as recipe 3 did) unless that
 dir already holds one; the table gives the mean and the range over the seeds, because one training run's
 Spearman moves by +-0.3 and its share above 0.95 by +-0.2 from seed to seed (five seeds: three gave a share
 0.05 lower than five did, docs/vlm.md). Any other `--vlm SPEC` (a
@@ -43,6 +45,7 @@ from c4l.ml.synth import DEFAULT_SIZE, generate
 from c4l.ml.synth.captions import severity
 from c4l.ml.vlm.confidence import expected_calibration_error, extract
 from c4l.ml.vlm.demo import CARD_FILE, load_demo_vlm, read_card, train_demo_vlm
+from c4l.ml.vlm.graded import CALIBRATION_ROWS, GRADED_CALIBRATION_ROWS
 from c4l.ml.vlm.preprocess import PREPROCESS_MODES
 from c4l.ml.vlm.prompts import BUILTIN_SCENARIOS
 from c4l.ml.vlm.recipe import TARGET_SCENARIOS
@@ -132,12 +135,13 @@ def _graded_recipe(args: argparse.Namespace) -> dict[str, Any]:
 
     Without RANK the ranking term keeps the recipe's weight; RANK 0 trains recipe 2's cross-entropy alone.
     """
+    recipe: dict[str, Any] = {"calibration_rows": args.calibrate_on}
     if not args.graded:
-        return {}
+        return recipe
     values = [float(v) for v in args.graded.split(",")]
     if len(values) not in (3, 4):
         raise ValueError("three or four numbers")
-    recipe: dict[str, Any] = {"graded_range": (values[0], values[1]), "graded_weight": values[2]}
+    recipe.update(graded_range=(values[0], values[1]), graded_weight=values[2])
     if len(values) == 4:
         recipe["rank_weight"] = values[3]
     return recipe
@@ -163,7 +167,8 @@ def measure(args: argparse.Namespace, train_dir: Path) -> dict[str, Any]:
     return {
         "benchmark": "bench/vlm_confidence.py",
         "vlm": args.vlm, "train_seeds": seeds if args.vlm == "demo" else None,
-        "graded": args.graded or "recipe default", "preprocess": args.preprocess,
+        "graded": args.graded or "recipe default", "calibrate_on": args.calibrate_on if args.vlm == "demo" else None,
+        "preprocess": args.preprocess,
         "frames": {"seed": args.seed, "size": list(DEFAULT_SIZE), "mixed": args.n_mixed,
                    "fog": args.n_fog, "light_pollution": args.n_glare},
         "targets": TARGETS, "summary": _summary(runs), "runs": runs,
@@ -204,6 +209,9 @@ def main() -> None:
     parser.add_argument("--graded", default="", metavar="FLOOR,CEILING,WEIGHT[,RANK]",
                         help="train the demo VLMs with these graded C_s targets, loss weight and ranking weight "
                         "instead of the recipe's (c4l.ml.vlm.graded; how they were chosen: docs/vlm.md)")
+    parser.add_argument("--calibrate-on", default=GRADED_CALIBRATION_ROWS, choices=CALIBRATION_ROWS,
+                        help="held-out rows the demo VLMs' logit scale is fitted on: each scenario's own frames "
+                        "(the recipe) or all of them, as recipe 3 did (docs/vlm.md)")
     parser.add_argument("--preprocess", default="center_crop", choices=PREPROCESS_MODES,
                         help="how frames reach the encoder (docs/vlm.md, Preprocessing); training is unchanged")
     parser.add_argument("--out", default=None)

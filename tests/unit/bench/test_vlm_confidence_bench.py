@@ -22,10 +22,11 @@ def bench():
     return module
 
 
-def test_graded_settings_reach_train_demo_vlm_and_an_empty_value_keeps_the_recipe(bench) -> None:
-    assert bench._graded_recipe(argparse.Namespace(graded="0.8,0.99,1")) == {
-        "graded_range": (0.8, 0.99), "graded_weight": 1.0}
-    assert bench._graded_recipe(argparse.Namespace(graded="")) == {}
+def test_graded_settings_and_calibration_rows_reach_train_demo_vlm_and_an_empty_value_keeps_the_recipe(bench) -> None:
+    assert bench._graded_recipe(argparse.Namespace(graded="0.8,0.99,1", calibrate_on="all")) == {
+        "graded_range": (0.8, 0.99), "graded_weight": 1.0, "calibration_rows": "all"}
+    assert bench._graded_recipe(argparse.Namespace(graded="", calibrate_on="positives")) == {
+        "calibration_rows": "positives"}
 
 
 def test_a_malformed_graded_value_exits_with_one_line_saying_what_it_takes() -> None:

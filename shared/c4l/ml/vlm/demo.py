@@ -27,6 +27,8 @@ from c4l.ml.vlm.confidence import (
 )
 from c4l.ml.vlm.demo_training import captioned_set, fit_demo_vlm, loss_description, recipe_number
 from c4l.ml.vlm.graded import (
+    CALIBRATION_ROWS,
+    GRADED_CALIBRATION_ROWS,
     GRADED_CEILING,
     GRADED_FLOOR,
     GRADED_RANK_WEIGHT,
@@ -206,15 +208,21 @@ def evaluate_extraction(
 
 def calibrate_logit_scale(
     scorer: VlmScorer, images: Sequence[np.ndarray], domains: Sequence[str], *, batch_size: int = 64,
-    targets: np.ndarray | None = None,
+    targets: np.ndarray | None = None, rows: str = "all",
 ) -> dict[str, Any]:
     """Temperature scaling on held-out frames: the logit scale whose C_s best predicts the true domain.
 
     One scale for every built-in scenario (each image is a positive of its own domain's scenario and a
     negative of the others'); returns it with the trained scale and the ECE of both on these frames.
     `targets` (n, S; `graded.scenario_targets`) fits the scale to the graded soft targets instead of the
-    0/1 domain labels; the ECE is always against the true domains.
+    0/1 domain labels; the ECE is always against the true domains. `rows="positives"` (graded targets
+    only) fits on each scenario's own frames alone, the rows whose target is above 0
+    (`graded.CALIBRATION_ROWS` says why).
     """
+    if rows not in CALIBRATION_ROWS:
+        raise ValueError(f"rows must be one of {', '.join(CALIBRATION_ROWS)}, got {rows!r}")
+    if rows == "positives" and targets is None:
+        raise ValueError("rows='positives' needs graded targets: with 0/1 labels every positive asks for scale 100")
     embeddings = scorer.encode_images(images, batch_size=batch_size)
     truth = np.asarray(domains)
     sims = np.vstack([
@@ -224,7 +232,10 @@ def calibrate_logit_scale(
     labels = np.concatenate([truth == name for name in BUILTIN_SCENARIOS])
     trained = scorer.logit_scale
     fit_to = labels if targets is None else np.asarray(targets, np.float64).T.ravel()
-    fitted = fit_logit_scale(sims, fit_to)
+    fitted_rows = fit_to > 0 if rows == "positives" else np.ones(fit_to.shape, bool)
+    if not fitted_rows.any():
+        raise ValueError("no held-out frame of any built-in scenario to calibrate on")
+    fitted = fit_logit_scale(sims[fitted_rows], fit_to[fitted_rows])
 
     def ece(scale: float) -> float:
         logits = scale * sims
@@ -233,8 +244,10 @@ def calibrate_logit_scale(
 
     return {
         "method": "temperature scaling (binary log loss over every built-in scenario"
-        + (", graded soft targets)" if targets is not None else ")"),
-        "n": len(images), "trained_logit_scale": round(trained, 4), "logit_scale": round(fitted, 4),
+        + (", graded soft targets" if targets is not None else "")
+        + (", each scenario's own frames only)" if rows == "positives" else ")"),
+        "rows": rows, "n": len(images), "n_rows": int(fitted_rows.sum()),
+        "trained_logit_scale": round(trained, 4), "logit_scale": round(fitted, 4),
         "ece_trained": ece(trained), "ece_calibrated": ece(fitted),
     }
 
@@ -267,6 +280,7 @@ def train_demo_vlm(
     graded_weight: float = GRADED_WEIGHT,
     graded_range: tuple[float, float] = (GRADED_FLOOR, GRADED_CEILING),
     rank_weight: float = GRADED_RANK_WEIGHT,
+    calibration_rows: str = GRADED_CALIBRATION_ROWS,
     progress: ProgressFn | None = None,
 ) -> DemoVlmReport:
     """Train the demo open_clip model on DriveSynth captions with ClipLoss; write weights + card to out_path.
@@ -279,10 +293,15 @@ def train_demo_vlm(
     `graded_weight` > 0 adds the graded C_s loss (`c4l.ml.vlm.graded`) to ClipLoss, and the calibration
     then fits the same soft targets; 0 trains with ClipLoss alone and calibrates on the true domains.
     `graded_range` is the (floor, ceiling) of the soft targets, `rank_weight` the weight of the graded
-    loss's pairwise severity ranking (0: the cross-entropy alone). Only the defaults are the current
-    recipe.
+    loss's pairwise severity ranking (0: the cross-entropy alone), `calibration_rows` which held-out rows
+    the graded calibration fits (`calibrate_logit_scale`'s `rows`; "all" was recipe 3's). Only the
+    defaults are the current recipe.
     """
     _check_training_args(n_images, batch_size, epochs, eval_n, calibration_n, graded_weight, rank_weight)
+    if calibration_rows not in CALIBRATION_ROWS:
+        raise ValueError(f"calibration_rows must be one of {', '.join(CALIBRATION_ROWS)}, got {calibration_rows!r}")
+    # recipe 1 calibrates on 0/1 domain labels, where only every row makes sense
+    calibration_rows = calibration_rows if graded_weight > 0 else "all"
     SeverityScale({}, *graded_range)  # refuses a bad target range before anything is rendered
     out_dir = Path(out_path)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -327,7 +346,7 @@ def train_demo_vlm(
         if calibration_n > 0:
             report_progress("calibrate", 0, calibration_n)
             calibration = _calibrate_into_weights(scorer, weights, state, name, calibration_n, seed + 20_000,
-                                                  severity_scale)
+                                                  severity_scale, calibration_rows)
             scorer = scorer_from_weights(weights, name, threads=threads)
             report_progress("calibrate", calibration_n, calibration_n)
 
@@ -355,7 +374,7 @@ def train_demo_vlm(
         scores=scores,
         calibration=calibration,
     )
-    _write_card(out_dir, report, recipe_number(graded_weight, graded_range, rank_weight))
+    _write_card(out_dir, report, recipe_number(graded_weight, graded_range, rank_weight, calibration_rows))
     return report
 
 
@@ -403,7 +422,7 @@ def _write_card(out_dir: Path, report: DemoVlmReport, recipe: int | str) -> None
 
 def _calibrate_into_weights(
     scorer: VlmScorer, weights: Path, state: dict[str, torch.Tensor], model_name: str, n: int, seed: int,
-    severity_scale: SeverityScale | None,
+    severity_scale: SeverityScale | None, rows: str = "all",
 ) -> dict[str, Any]:
     """Calibrate the logit scale on n fresh mixed frames of `seed` and rewrite the weights with it.
 
@@ -413,7 +432,7 @@ def _calibrate_into_weights(
     held_out = _render(n, seed, _default_size())
     calibration = calibrate_logit_scale(
         scorer, [s.image for s in held_out], [s.domain for s in held_out],
-        targets=None if severity_scale is None else scenario_targets(held_out, severity_scale),
+        targets=None if severity_scale is None else scenario_targets(held_out, severity_scale), rows=rows,
     )
     calibration["seed"] = seed
     state["logit_scale"] = torch.full_like(state["logit_scale"], math.log(calibration["logit_scale"]))

@@ -14,6 +14,7 @@ from PIL import Image
 
 from c4l.ml.engine import build_scheduler
 from c4l.ml.vlm.graded import (
+    GRADED_CALIBRATION_ROWS,
     GRADED_CEILING,
     GRADED_FLOOR,
     GRADED_RANK_SOFTNESS,
@@ -148,18 +149,22 @@ RECIPE_2_GRADED = (2.0, (0.8, 0.97), 0.0)
 
 
 def recipe_number(graded_weight: float, graded_range: tuple[float, float],
-                  rank_weight: float = GRADED_RANK_WEIGHT) -> int | str:
+                  rank_weight: float = GRADED_RANK_WEIGHT,
+                  calibration_rows: str = GRADED_CALIBRATION_ROWS) -> int | str:
     """The card's `recipe` for these graded settings: 1 without the graded loss, DEMO_RECIPE with the defaults.
 
     2 is the graded cross-entropy of the recipe before DEMO_RECIPE 3 (`RECIPE_2_GRADED`: targets 0.8-0.97,
-    weight 2, no ranking term). Other graded settings are experiments (`bench/vlm_confidence.py --graded`),
-    not a recipe any cache should take for the current one: "custom".
+    weight 2, no ranking term), 3 the current training calibrated on every held-out row (`calibration_rows`
+    "all"; recipe 4 calibrates on the positives). Other graded settings are experiments
+    (`bench/vlm_confidence.py --graded`), not a recipe any cache should take for the current one: "custom".
     """
     if graded_weight == 0:
         return 1
     settings = (graded_weight, tuple(graded_range), rank_weight)
     if settings == (GRADED_WEIGHT, (GRADED_FLOOR, GRADED_CEILING), GRADED_RANK_WEIGHT):
-        return DEMO_RECIPE
+        return {GRADED_CALIBRATION_ROWS: DEMO_RECIPE, "all": 3}.get(calibration_rows, "custom")
+    if calibration_rows != "all":
+        return "custom"
     return 2 if settings == RECIPE_2_GRADED else "custom"
 
 

@@ -38,6 +38,12 @@ GRADED_WEIGHT = 2.0  # the term's weight beside ClipLoss
 # (Spearman 0.34); ordering the frames of a batch by severity directly lifts it.
 GRADED_RANK_WEIGHT = 0.3
 GRADED_RANK_SOFTNESS = 0.25
+# Which held-out rows the logit scale is calibrated on (recipe 4). "positives": only each scenario's own frames
+# (soft target > 0). A correctly scored negative (target 0) only ever asks for a larger scale, so with
+# "all" the four negative rows per frame outvote its one positive and the fitted scale pushes graded frames
+# past 0.95; extraction precision hardly moves with the scale (docs/vlm.md, "Calibrated on the positives").
+CALIBRATION_ROWS = ("positives", "all")
+GRADED_CALIBRATION_ROWS = "positives"
 
 
 def _severity(domain: str, meta: Mapping[str, Any]) -> float | None:

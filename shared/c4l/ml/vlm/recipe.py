@@ -21,8 +21,9 @@ CARD_FORMAT = "c4l-demo-vlm/1"
 # The training recipe's version, written into every card: `c4l demo` and `c4l bench paper` retrain a cached
 # demo VLM of an older recipe (its scores would not be this recipe's). 1: ClipLoss on degree captions and a
 # calibrated logit scale; 2: plus the graded C_s loss (c4l.ml.vlm.graded); 3: plus its pairwise severity
-# ranking term. A card without one is recipe 1.
-DEMO_RECIPE = 3
+# ranking term; 4: the same training, its logit scale calibrated on each scenario's own held-out frames only
+# (c4l.ml.vlm.graded.CALIBRATION_ROWS). A card without one is recipe 1.
+DEMO_RECIPE = 4
 TARGET_SCENARIOS = ("fog", "light_pollution")
 # What `c4l demo` and `c4l bench paper` train and docs/vlm.md measures (degree captions, the graded C_s loss
 # with its ranking term, the calibrated logit scale: fog P 0.96 / R 0.93, light pollution P 0.97 / R 0.89 on

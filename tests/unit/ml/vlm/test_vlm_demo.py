@@ -6,6 +6,7 @@ import json
 import shutil
 from pathlib import Path
 
+import numpy as np
 import pytest
 from typer.testing import CliRunner
 
@@ -14,6 +15,7 @@ from c4l.ml.vlm.demo import (
     CARD_FILE,
     WEIGHTS_FILE,
     DemoVlmReport,
+    calibrate_logit_scale,
     demo_report,
     is_current_recipe,
     load_demo_vlm,
@@ -62,6 +64,21 @@ def test_the_calibrated_logit_scale_is_in_the_weights_every_scorer_loads(
     assert load_demo_vlm(out, threads=1).logit_scale == pytest.approx(calibration["logit_scale"], rel=1e-4)
     assert "calibrated logit scale" in report.summary()
     assert "graded soft targets" in calibration["method"]  # the default recipe calibrates what it trained
+    # ... on each scenario's own frames (target > 0): at most one row per frame, not one per scenario
+    assert calibration["rows"] == "positives" and 0 < calibration["n_rows"] <= calibration["n"]
+
+
+def test_calibrating_on_every_row_is_recipe_3_and_a_bad_choice_is_refused(tmp_path: Path) -> None:
+    report = train_demo_vlm(tmp_path / "r3", seed=3, calibration_rows="all", **{**TINY, "eval_n": 0})
+    card = json.loads((tmp_path / "r3" / CARD_FILE).read_text())
+    assert card["recipe"] == 3 and not is_current_recipe(card)
+    assert report.calibration["rows"] == "all"
+    assert report.calibration["n_rows"] == report.calibration["n"] * len(BUILTIN_SCENARIOS)
+    with pytest.raises(ValueError, match="calibration_rows must be one of positives, all"):
+        train_demo_vlm(tmp_path / "bad", calibration_rows="negatives", **TINY)
+    scorer = load_demo_vlm(tmp_path / "r3", threads=1)
+    with pytest.raises(ValueError, match="needs graded targets"):
+        calibrate_logit_scale(scorer, [np.zeros((96, 160, 3), np.uint8)], ["fog"], rows="positives")
 
 
 def test_the_card_names_the_graded_recipe_and_an_older_card_is_not_current(

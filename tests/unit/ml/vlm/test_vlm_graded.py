@@ -116,9 +116,25 @@ def test_the_card_recipe_is_current_only_for_the_default_graded_settings() -> No
     assert recipe_number(0.0, defaults) == 1  # ClipLoss alone: recipe 1
     assert recipe_number(GRADED_WEIGHT, (0.8, 0.99)) == "custom"  # an experiment, never a cache's recipe
     assert recipe_number(GRADED_WEIGHT + 1, defaults) == "custom"
-    assert recipe_number(2.0, (0.8, 0.97), rank_weight=0.0) == 2  # the cross-entropy alone: recipe 2
+    # the cross-entropy alone, calibrated on every row: recipe 2
+    assert recipe_number(2.0, (0.8, 0.97), rank_weight=0.0, calibration_rows="all") == 2
     assert recipe_number(GRADED_WEIGHT, defaults, rank_weight=0.0) == "custom"
     assert recipe_number(GRADED_WEIGHT, defaults, rank_weight=1.0) == "custom"
+    assert recipe_number(GRADED_WEIGHT, defaults, calibration_rows="all") == 3  # recipe 3 calibrated on every row
+    assert recipe_number(2.0, (0.8, 0.97), rank_weight=0.0, calibration_rows="positives") == "custom"
+
+
+def test_correctly_scored_negatives_only_ever_raise_the_fitted_scale() -> None:
+    # why recipe 4 calibrates on the positives (graded.CALIBRATION_ROWS): graded frames whose C_s is exactly
+    # their soft target at scale 6, plus four times as many clear negatives, fit a scale well above 6
+    rng = np.random.default_rng(1)
+    positives = np.stack([rng.uniform(0.3, 0.5, 100), np.zeros(100)], axis=1)
+    soft = 1.0 / (1.0 + np.exp(-6.0 * positives[:, 0]))
+    negatives = np.stack([np.zeros(400), rng.uniform(0.3, 0.5, 400)], axis=1)
+    own_only = fit_logit_scale(positives, soft)
+    with_negatives = fit_logit_scale(np.vstack([positives, negatives]), np.concatenate([soft, np.zeros(400)]))
+    assert own_only == pytest.approx(6.0, rel=0.02)
+    assert with_negatives > 1.2 * own_only
 
 
 def test_the_rank_term_penalises_frames_out_of_severity_order_and_ignores_ungraded_frames() -> None:
