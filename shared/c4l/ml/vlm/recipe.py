@@ -26,8 +26,9 @@ CARD_FORMAT = "c4l-demo-vlm/1"
 DEMO_RECIPE = 4
 TARGET_SCENARIOS = ("fog", "light_pollution")
 # What `c4l demo` and `c4l bench paper` train and docs/vlm.md measures (degree captions, the graded C_s loss
-# with its ranking term, the calibrated logit scale: fog P 0.96 / R 0.93, light pollution P 0.97 / R 0.89 on
-# 600 fresh images, Spearman with severity 0.81 for both, the mean of three trainings).
+# with its ranking term, the logit scale calibrated on each scenario's own held-out frames: fog P 0.98 / R 0.90,
+# light pollution P 0.97 / R 0.91 on 600 fresh images, Spearman with severity 0.80 / 0.77, 15% / 6% of the
+# extracted above 0.95; the mean of five trainings, bench/vlm_confidence.py).
 DEFAULT_N_IMAGES = 900
 DEFAULT_EPOCHS = 12
 DEFAULT_EVAL_N = 600

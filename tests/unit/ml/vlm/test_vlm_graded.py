@@ -134,7 +134,7 @@ def test_correctly_scored_negatives_only_ever_raise_the_fitted_scale() -> None:
     own_only = fit_logit_scale(positives, soft)
     with_negatives = fit_logit_scale(np.vstack([positives, negatives]), np.concatenate([soft, np.zeros(400)]))
     assert own_only == pytest.approx(6.0, rel=0.02)
-    assert with_negatives > 1.2 * own_only
+    assert with_negatives > 1.5 * own_only  # 10.4
 
 
 def test_the_rank_term_penalises_frames_out_of_severity_order_and_ignores_ungraded_frames() -> None:
