@@ -297,9 +297,8 @@ def train_demo_vlm(
     the graded calibration fits (`calibrate_logit_scale`'s `rows`; "all" was recipe 3's). Only the
     defaults are the current recipe.
     """
-    _check_training_args(n_images, batch_size, epochs, eval_n, calibration_n, graded_weight, rank_weight)
-    if calibration_rows not in CALIBRATION_ROWS:
-        raise ValueError(f"calibration_rows must be one of {', '.join(CALIBRATION_ROWS)}, got {calibration_rows!r}")
+    _check_training_args(n_images, batch_size, epochs, eval_n, calibration_n, graded_weight, rank_weight,
+                         calibration_rows)
     # recipe 1 calibrates on 0/1 domain labels, where only every row makes sense
     calibration_rows = calibration_rows if graded_weight > 0 else "all"
     SeverityScale({}, *graded_range)  # refuses a bad target range before anything is rendered
@@ -379,8 +378,10 @@ def train_demo_vlm(
 
 
 def _check_training_args(n_images: int, batch_size: int, epochs: int, eval_n: int, calibration_n: int,
-                         graded_weight: float, rank_weight: float) -> None:
+                         graded_weight: float, rank_weight: float, calibration_rows: str) -> None:
     """Refuse a training request that cannot run or would measure nothing, before anything is rendered."""
+    if calibration_rows not in CALIBRATION_ROWS:
+        raise ValueError(f"calibration_rows must be one of {', '.join(CALIBRATION_ROWS)}, got {calibration_rows!r}")
     if n_images < batch_size:
         raise ValueError(f"n_images ({n_images}) must be at least batch_size ({batch_size})")
     if epochs < 1 or eval_n < 0 or calibration_n < 0 or not graded_weight >= 0 or not rank_weight >= 0:
